@@ -1,0 +1,3 @@
+from hipose_bop.cli import main
+
+raise SystemExit(main())

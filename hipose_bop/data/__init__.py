@@ -1,0 +1,37 @@
+"""BOP dataset layer: reader, dataset parameters, file I/O (GT-info and the demo generator live in
+``hipose_bop.data.gt_info`` and ``hipose_bop.data.demo``, imported on demand because they render)."""
+
+from hipose_bop.data.bop import (
+    BopDataset,
+    Camera,
+    ContinuousSymmetry,
+    GtInfo,
+    GtInstance,
+    Mesh,
+    ModelInfo,
+    Target,
+    load_mesh,
+    parse_model_info,
+)
+from hipose_bop.data.io import BopFormatError, atomic_write, load_json, save_json_atomic
+from hipose_bop.data.params import KNOWN_DATASETS, DatasetParams, get_dataset_params
+
+__all__ = [
+    "BopDataset",
+    "BopFormatError",
+    "Camera",
+    "ContinuousSymmetry",
+    "DatasetParams",
+    "GtInfo",
+    "GtInstance",
+    "KNOWN_DATASETS",
+    "Mesh",
+    "ModelInfo",
+    "Target",
+    "atomic_write",
+    "get_dataset_params",
+    "load_json",
+    "load_mesh",
+    "parse_model_info",
+    "save_json_atomic",
+]
