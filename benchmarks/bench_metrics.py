@@ -1,0 +1,176 @@
+"""Per-call CPU cost of the BOP pose errors vs the issue's targets and bop_toolkit's reference timings.
+
+Setup as bop_protocol §13.1: a 16-gon prism of about 30k vertices (diameter ~120 mm), LM-O K, 640x480,
+pose 700 mm away, estimate 5 deg and (3, -2, 6) mm off; symmetries 16 (discrete), 315 (continuous axis)
+and 630 (continuous + flip). One thread (BLAS / torch limited to 1). Median and min over repeated calls.
+Usage: ``python benchmarks/bench_metrics.py [--repeats 20] [--out reports/bench_metrics.json]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core, as the issue's targets; before numpy loads BLAS
+os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from collections.abc import Callable  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import trimesh  # noqa: E402
+from scipy.spatial import cKDTree  # noqa: E402
+
+from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
+from hipose_bop.metrics import PointModel, add, adi, get_symmetry_transformations, mspd, mssd, re, te  # noqa: E402
+from hipose_bop.metrics.pose_error import vsd_from_depths  # noqa: E402
+
+K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
+TAUS = np.arange(0.05, 0.51, 0.05)
+
+# bop_protocol §13.1, run 1 median (ms) on the reference 2-core machine; issue targets (ms).
+BOP_REF_MS = {"mssd_16": 5.69, "mspd_16": 14.56, "mssd_315": 99.4, "mspd_315": 190.9, "mssd_630": 208.6,
+              "mspd_630": 393.7, "vsd_10tau_with_render": 38.0, "render_depth": 9.05, "add": 1.30,
+              "adi": 46.9, "re": 0.008, "te": 0.002, "symmetries_630": 5.7}
+TARGET_MS = {"mssd_630": 10.0, "mspd_630": 20.0, "vsd_10tau_no_render": 10.0, "vsd_10tau_with_render": 10.0,
+             "adi": 5.0}
+
+
+def prism_mesh(target_vertices: int = 30000) -> trimesh.Trimesh:
+    """A 16-gon prism (radius 45 mm, height 100 mm) subdivided to about ``target_vertices``."""
+    mesh = trimesh.creation.cylinder(radius=45.0, height=100.0, sections=16)
+    while len(mesh.vertices) < target_vertices:
+        v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
+        mesh = trimesh.Trimesh(v, f, process=False)
+    return mesh
+
+
+def time_call(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    fn()  # warm-up (lazy trees, caches)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - t0)
+    return float(np.median(samples) * 1e3), float(np.min(samples) * 1e3)
+
+
+def run(repeats: int) -> dict[str, object]:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    mesh = prism_mesh()
+    pts = np.asarray(mesh.vertices, dtype=np.float64)
+    model = PointModel.from_points(pts)
+    diameter = float(np.max(np.linalg.norm(pts[model.hull_idx][:, None] - pts[model.hull_idx][None], axis=2)))
+    R_g = axis_angle_to_matrix(np.array([0.4, -0.3, 0.2]))
+    t_g = np.array([15.0, -10.0, 700.0])
+    axis = np.array([1.0, 1.0, 1.0]) / np.sqrt(3.0)
+    R_e = axis_angle_to_matrix(axis * np.deg2rad(5.0)) @ R_g
+    t_e = t_g + np.array([3.0, -2.0, 6.0])
+    flip = [1, 0, 0, 0, 0, -1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 1]
+    rot16 = [axis_angle_to_matrix(np.array([0, 0, k * 2 * np.pi / 16])) for k in range(1, 8)]
+    disc16 = []
+    for R in [np.eye(3)] + rot16:
+        for F in (np.eye(3), np.diag([1.0, -1.0, -1.0])):
+            T = np.eye(4)
+            T[:3, :3] = R @ F
+            disc16.append(T.reshape(-1).tolist())
+    syms = {
+        16: get_symmetry_transformations({"symmetries_discrete": disc16[1:]}),
+        315: get_symmetry_transformations({"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}]}),
+        630: get_symmetry_transformations({"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}],
+                                           "symmetries_discrete": [flip]}),
+    }
+    rows: dict[str, tuple[float, float]] = {}
+    for n, s in syms.items():
+        rows[f"mssd_{n}"] = time_call(lambda s=s: mssd(R_e, t_e, R_g, t_g, model, s), repeats)
+        rows[f"mspd_{n}"] = time_call(lambda s=s: mspd(R_e, t_e, R_g, t_g, K, model, s), repeats)
+    rows["symmetries_630"] = time_call(lambda: get_symmetry_transformations(
+        {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}], "symmetries_discrete": [flip]}),
+        repeats)
+    rows["add"] = time_call(lambda: add(R_e, t_e, R_g, t_g, model), repeats)
+    rows["adi"] = time_call(lambda: adi(R_e, t_e, R_g, t_g, model), repeats)
+    rows["adi_bop_style_tree_per_call"] = time_call(
+        lambda: cKDTree(pts @ R_e.T + t_e).query(pts @ R_g.T + t_g, k=1), repeats)
+    rows["re"] = time_call(lambda: re(R_e, R_g), repeats)
+    rows["te"] = time_call(lambda: te(t_e, t_g), repeats)
+    rows["point_model_precompute"] = time_call(lambda: PointModel.from_points(pts), max(3, repeats // 4))
+
+    notes = []
+    try:
+        from hipose_bop.render import Renderer
+
+        renderer = Renderer(640, 480)
+        renderer.add_object(1, pts, np.asarray(mesh.faces, dtype=np.int64))
+        depth_gt = renderer.render_depth(1, R_g, t_g, K)
+        depth_est = renderer.render_depth(1, R_e, t_e, K)
+        depth_test = np.where(depth_gt > 0, depth_gt + 2.0, 900.0).astype(np.float32)
+        rows["render_depth"] = time_call(lambda: renderer.render_depth(1, R_e, t_e, K), repeats)
+        rows["vsd_10tau_no_render"] = time_call(
+            lambda: vsd_from_depths(depth_est, depth_gt, depth_test, K, 15.0, TAUS, True, diameter), repeats)
+
+        def vsd_full() -> None:
+            d_e = renderer.render_depth(1, R_e, t_e, K)
+            d_g = renderer.render_depth(1, R_g, t_g, K)
+            vsd_from_depths(d_e, d_g, depth_test, K, 15.0, TAUS, True, diameter)
+
+        rows["vsd_10tau_with_render"] = time_call(vsd_full, repeats)
+        notes.append(f"renderer: {renderer.gl_renderer}; object covers {int((depth_gt > 0).sum())} px")
+    except Exception as error:  # a machine without EGL still gets the geometric timings
+        notes.append(f"VSD rows skipped: renderer unavailable ({error})")
+
+    table = []
+    for name, (median, best) in rows.items():
+        table.append({"call": name, "median_ms": round(median, 4), "min_ms": round(best, 4),
+                      "target_ms": TARGET_MS.get(name), "bop_toolkit_ms": BOP_REF_MS.get(name),
+                      "meets_target": None if name not in TARGET_MS else bool(median <= TARGET_MS[name])})
+    return {
+        "model": {"vertices": int(len(pts)), "faces": int(len(mesh.faces)), "hull_vertices": int(len(model.hull_idx)),
+                  "diameter_mm": diameter},
+        "image": [640, 480],
+        "repeats": repeats,
+        "threads": 1,
+        "bop_toolkit_reference": "bop_protocol.md §13.1 run 1 (2-core reference machine, same setup)",
+        "notes": notes,
+        "rows": table,
+    }
+
+
+def save_json_atomic(path: Path, data: object) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as handle:
+        json.dump(data, handle, indent=1)
+    os.replace(tmp, path)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "reports" / "bench_metrics.json"))
+    args = parser.parse_args()
+    result = run(args.repeats)
+    print(f"model: {result['model']}")
+    print(f"{'call':32s} {'median ms':>10s} {'min ms':>9s} {'target':>8s} {'bop ms':>8s}  ok")
+    for row in result["rows"]:
+        target = "" if row["target_ms"] is None else f"{row['target_ms']:.1f}"
+        ref = "" if row["bop_toolkit_ms"] is None else f"{row['bop_toolkit_ms']:.3f}"
+        ok = "" if row["meets_target"] is None else ("yes" if row["meets_target"] else "NO")
+        print(f"{row['call']:32s} {row['median_ms']:10.3f} {row['min_ms']:9.3f} {target:>8s} {ref:>8s}  {ok}")
+    for note in result["notes"]:
+        print(note)
+    save_json_atomic(Path(args.out), result)
+    print(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,97 @@
+"""Dataset subcommands: make-demo, validate-dataset, gt-info, inspect."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def _make_demo(args: argparse.Namespace) -> int:
+    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset
+
+    config = DemoConfig.preset(args.preset, seed=args.seed)
+    out = generate_demo_dataset(args.datasets_root, config, progress=not args.quiet)
+    problems = [] if args.no_validate else validate_demo_dataset(args.datasets_root, config.name)
+    for problem in problems:
+        print(f"problem: {problem}")
+    print(f"demo dataset '{config.name}' written to {out} ({'valid' if not problems else 'INVALID'})")
+    return 1 if problems else 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from hipose_bop.data.demo import validate_demo_dataset
+
+    problems = validate_demo_dataset(args.datasets_root, args.dataset, recompute_gt_info=args.recompute,
+                                     progress=not args.quiet)
+    for problem in problems:
+        print(f"problem: {problem}")
+    print("OK" if not problems else f"{len(problems)} problem(s)")
+    return 1 if problems else 0
+
+
+def _gt_info(args: argparse.Namespace) -> int:
+    from hipose_bop.data import BopDataset
+    from hipose_bop.data.gt_info import compute_gt_info_for_split
+
+    dataset = BopDataset(args.datasets_root, args.dataset)
+    split = args.split or dataset.params.test_split
+    result = compute_gt_info_for_split(dataset, split, scene_ids=args.scene_ids, delta_mm=args.delta_mm,
+                                       write_masks=not args.no_masks, progress=not args.quiet,
+                                       model_kind=args.model_kind)
+    n_images = sum(len(images) for images in result.values())
+    print(f"scene_gt_info.json written for {len(result)} scene(s), {n_images} image(s) of {dataset.path / split}")
+    return 0
+
+
+def _inspect(args: argparse.Namespace) -> int:
+    from hipose_bop.data import BopDataset
+
+    dataset = BopDataset(args.datasets_root, args.dataset)
+    summary: dict[str, object] = {"dataset": dataset.name, "path": str(dataset.path),
+                                  "obj_ids": list(dataset.params.obj_ids),
+                                  "symmetric_obj_ids": list(dataset.params.symmetric_obj_ids)}
+    splits = {}
+    for split_dir in sorted(p for p in dataset.path.iterdir() if p.is_dir()):
+        scenes = [p for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit()]
+        if scenes:
+            splits[split_dir.name] = {"scenes": len(scenes),
+                                      "images": sum(len(dataset.image_ids(split_dir.name, int(s.name)))
+                                                    for s in scenes)}
+    summary["splits"] = splits
+    print(json.dumps(summary, indent=2))
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("make-demo", help="generate the embedded demo dataset (BOP layout) and validate it")
+    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    p.add_argument("--preset", default="default", help="size preset: tiny, default, medium, large")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-validate", action="store_true", help="skip reading the dataset back")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_make_demo)
+
+    p = subparsers.add_parser("validate-dataset", help="read a generated dataset back and check every file")
+    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    p.add_argument("--dataset", default="demo")
+    p.add_argument("--recompute", action="store_true", help="also recompute GT info with the renderer")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_validate)
+
+    p = subparsers.add_parser("gt-info", help="compute scene_gt_info.json, mask/ and mask_visib/ of a split (BOP rule)")
+    p.add_argument("--datasets-root", type=Path, required=True)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--split", default=None, help="default: the dataset's test split")
+    p.add_argument("--scene-ids", type=int, nargs="*", default=None)
+    p.add_argument("--delta-mm", type=float, default=15.0, help="visibility tolerance (BOP: 15 mm, 5 mm for PBR)")
+    p.add_argument("--no-masks", action="store_true")
+    p.add_argument("--model-kind", choices=["auto", "full", "eval"], default="auto",
+                   help="models/ or models_eval/ (auto: models/ when complete)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=_gt_info)
+
+    p = subparsers.add_parser("inspect", help="summarise a BOP dataset (objects, splits, scenes, images)")
+    p.add_argument("--datasets-root", type=Path, required=True)
+    p.add_argument("--dataset", required=True)
+    p.set_defaults(func=_inspect)

@@ -1,0 +1,58 @@
+# Demo preset: trains on the generated demo dataset (datasets/demo, `hipose_bop.data.demo`) on
+# 2 CPU cores in about 10 minutes. One reduced network (network preset `demo`: ConvNeXt-atto,
+# narrow decoder and point branch) for all demo objects, smaller crops (128 px, 1024 points)
+# and a higher learning rate than the paper so that a few hundred steps learn something.
+# Everything else follows the paper preset (BCE code loss on the predicted mask, alpha 3).
+name: demo
+device: auto
+dataset:
+  root: datasets
+  name: demo
+  split: train_pbr
+  obj_ids: null
+  per_object: false
+  visib_fract_min: 0.2
+  val_fraction: 0.05
+  val_max_samples: 32
+  code_labels_dir: "{split}_GT"
+  crop_size: 128
+  padding: 1.5
+  n_points: 1024
+  color_order: bgr
+  color_aug: true
+  color_aug_prob: 0.8
+  depth_aug: megapose
+  depth_aug_prob: 0.3
+  box_jitter: true
+  jitter_scale: 0.25
+  jitter_shift: 0.25
+  num_workers: 1
+model:
+  preset: demo
+  backbone_weights: null
+  overrides: {}
+loss:
+  kind: bce
+  alpha: 3.0
+  code_mask: gt
+optim:
+  name: adam
+  lr: 1.0e-3
+  weight_decay: 0.0
+  grad_clip_norm: null
+  amp: true
+schedule:
+  batch_size: 8
+  iterations: 300
+  checkpoint_every: 50
+  keep_last: 2
+  val_every: 100
+  val_batches: 4
+  log_every: 10
+  seed: 0
+logging:
+  out_dir: results/train
+  run_name: null
+  tensorboard: true
+  csv: true
+  progress: true

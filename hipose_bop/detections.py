@@ -1,0 +1,709 @@
+"""2D detections: one interface over the detection files HiPose and BOP use, plus filters.
+
+Formats (`bop_protocol.md` §7, `hipose.md` §9.5):
+
+- ``"dict"``: the HiPose / GDR-Net / FCOS / YOLOX dict keyed ``"scene_id/im_id"`` (no zero padding),
+  each value a list of ``{"bbox_est": [x, y, w, h], "obj_id", "score", "time"}``.
+- ``"coco"``: the BOP 2022/2023 COCO-style list (``.json`` or gzip ``.json.gz``) of
+  ``{"scene_id", "image_id", "category_id", "bbox", "score", "time", "segmentation"?}``;
+  ``segmentation`` is an RLE dict (compressed or uncompressed) decoded with pycocotools.
+- ``"gt_oracle"``: boxes built from already-loaded ``scene_gt_info`` records
+  (`gt_info_to_detections`), optionally jittered with a seed.
+
+Boxes are ``[x, y, w, h]`` in float pixels, top-left corner. Times are seconds per image; a time
+that is missing or negative in a file (BOP writes -1 for "unknown") is stored as NaN.
+Layer 1: imports only numpy, json, gzip and pycocotools.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+import os
+import tempfile
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FORMATS = ("dict", "coco", "gt_oracle")
+_FORMAT_ALIASES = {
+    "auto": "auto",
+    "dict": "dict",
+    "hipose": "dict",
+    "fcos": "dict",
+    "gdrnet": "dict",
+    "yolox": "dict",
+    "coco": "coco",
+    "bop22": "coco",
+    "bop23": "coco",
+    "bop_coco": "coco",
+}
+
+ImageKey = tuple[int, int]
+
+
+class DetectionFormatError(ValueError):
+    """A detection file or record does not have the expected form (message names file and record)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One 2D detection.
+
+    bbox_xywh: (4,) float64, [x, y, w, h] in pixels (top-left corner, width, height).
+    time_s: detector time of the whole image in seconds (NaN if unknown).
+    mask: (H, W) bool or None (decoded only on request, see `detection_to_mask`).
+    segmentation_rle: COCO RLE dict {"counts", "size": [H, W]} or None.
+    """
+
+    scene_id: int
+    im_id: int
+    obj_id: int
+    bbox_xywh: NDArray[np.float64]
+    score: float
+    time_s: float
+    mask: NDArray[np.bool_] | None = None
+    segmentation_rle: dict[str, Any] | None = None
+
+    @property
+    def image_key(self) -> ImageKey:
+        return (self.scene_id, self.im_id)
+
+
+@dataclass
+class DetectionSet:
+    """Detections of one file plus the per-image detector times.
+
+    image_times_s maps every image the source covers, including images with no detection, to its
+    detector time in seconds (NaN if unknown). `format` is one of FORMATS; `source` names the file.
+    """
+
+    detections: list[Detection]
+    image_times_s: dict[ImageKey, float]
+    format: str
+    source: str = ""
+    inconsistent_time_images: int = 0
+    _by_image: dict[ImageKey, list[Detection]] | None = field(default=None, repr=False, compare=False)
+
+    def __len__(self) -> int:
+        return len(self.detections)
+
+    def __iter__(self) -> Iterator[Detection]:
+        return iter(self.detections)
+
+    @property
+    def image_keys(self) -> list[ImageKey]:
+        """Sorted (scene_id, im_id) of every image the set covers."""
+        return sorted(self.image_times_s)
+
+    @property
+    def obj_ids(self) -> list[int]:
+        return sorted({d.obj_id for d in self.detections})
+
+    def by_image(self) -> dict[ImageKey, list[Detection]]:
+        """Detections grouped per image (every covered image is a key; order kept from the file)."""
+        if self._by_image is None:
+            groups: dict[ImageKey, list[Detection]] = {key: [] for key in self.image_times_s}
+            for det in self.detections:
+                groups.setdefault(det.image_key, []).append(det)
+            self._by_image = groups
+        return self._by_image
+
+    def for_image(self, scene_id: int, im_id: int, obj_id: int | None = None) -> list[Detection]:
+        """Detections of one image (optionally of one object), best score first.
+
+        Raises KeyError if the image is not covered (as HiPose does), so a missing image is never
+        mistaken for an image without detections.
+        """
+        key = (int(scene_id), int(im_id))
+        if key not in self.image_times_s:
+            raise KeyError(f"{self.source or 'detections'}: no entry for image {key[0]}/{key[1]}")
+        dets = [d for d in self.by_image().get(key, []) if obj_id is None or d.obj_id == obj_id]
+        return sorted(dets, key=lambda d: -d.score)
+
+    def with_detections(self, detections: list[Detection]) -> DetectionSet:
+        """Same images, times and format, other detections (used by the filters)."""
+        return DetectionSet(
+            detections=detections,
+            image_times_s=dict(self.image_times_s),
+            format=self.format,
+            source=self.source,
+            inconsistent_time_images=self.inconsistent_time_images,
+        )
+
+    def scores(self) -> NDArray[np.float64]:
+        """(N,) detection scores."""
+        return np.asarray([d.score for d in self.detections], dtype=np.float64)
+
+    def boxes_xywh(self) -> NDArray[np.float64]:
+        """(N, 4) boxes [x, y, w, h] in pixels."""
+        if not self.detections:
+            return np.zeros((0, 4), dtype=np.float64)
+        return np.stack([d.bbox_xywh for d in self.detections])
+
+
+@dataclass(frozen=True)
+class DetectionSummary:
+    """What `hipose-bop detections FILE` prints."""
+
+    source: str
+    format: str
+    images: int
+    images_without_detections: int
+    detections: int
+    obj_ids: list[int]
+    detections_per_image_min: int
+    detections_per_image_max: int
+    score_min: float | None
+    score_max: float | None
+    time_s_min: float | None
+    time_s_max: float | None
+    inconsistent_time_images: int
+    with_segmentation: int
+    boxes_with_negative_origin: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+# ----------------------------------------------------------------------------- parsing helpers
+
+
+def _fail(path: str, where: str, message: str) -> DetectionFormatError:
+    return DetectionFormatError(f"{path}: {where}: {message}")
+
+
+def _as_int(value: Any, path: str, where: str, name: str) -> int:
+    # JSON ints only; bool is an int subclass in Python and would silently pass.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _fail(path, where, f"field '{name}' must be an integer, got {value!r}")
+    if isinstance(value, float) and not value.is_integer():
+        raise _fail(path, where, f"field '{name}' must be an integer, got {value!r}")
+    return int(value)
+
+
+def _as_float(value: Any, path: str, where: str, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(path, where, f"field '{name}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _as_time(value: Any, path: str, where: str) -> float:
+    if value is None:
+        return math.nan
+    time_s = _as_float(value, path, where, "time")
+    return math.nan if time_s < 0 else time_s  # BOP writes -1 for "unknown"
+
+
+def _as_bbox(value: Any, path: str, where: str, name: str) -> NDArray[np.float64]:
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        raise _fail(path, where, f"field '{name}' must be a list [x, y, w, h] of 4 numbers, got {value!r}")
+    box = np.asarray([_as_float(v, path, where, name) for v in value], dtype=np.float64)
+    if box[2] < 0 or box[3] < 0:
+        raise _fail(path, where, f"field '{name}' has a negative width or height: {value!r}")
+    return box
+
+
+def _as_rle(value: Any, path: str, where: str) -> dict[str, Any] | None:
+    if value is None or (isinstance(value, dict) and not value):
+        return None  # BOP's save_coco_results writes {} when there is no mask
+    if not isinstance(value, dict) or "counts" not in value or "size" not in value:
+        raise _fail(
+            path, where, "field 'segmentation' must be an RLE dict {'counts', 'size': [H, W]} "
+            f"(polygons are not supported), got {type(value).__name__}"
+        )
+    size = value["size"]
+    if not isinstance(size, (list, tuple)) or len(size) != 2:
+        raise _fail(path, where, f"segmentation 'size' must be [H, W], got {size!r}")
+    counts = value["counts"]
+    if not isinstance(counts, (str, list)):
+        raise _fail(path, where, "segmentation 'counts' must be a string (compressed) or a list of ints")
+    return {"counts": counts, "size": [int(size[0]), int(size[1])]}
+
+
+def _read_json(path: Path) -> Any:
+    if not path.is_file():
+        raise FileNotFoundError(f"detection file not found: {path}")
+    raw = path.read_bytes()
+    if raw[:2] == b"\x1f\x8b":  # gzip magic, whatever the extension says
+        raw = gzip.decompress(raw)
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError as error:
+        raise DetectionFormatError(f"{path}: not valid JSON: {error}") from error
+
+
+def _image_times(
+    detections: Sequence[Detection], image_keys: Iterable[ImageKey]
+) -> tuple[dict[ImageKey, float], int]:
+    """Per-image time = max over its detections (they should all be equal); count inconsistent images."""
+    times: dict[ImageKey, float] = {key: math.nan for key in image_keys}
+    seen: dict[ImageKey, set[float]] = {}
+    for det in detections:
+        if math.isnan(det.time_s):
+            continue
+        seen.setdefault(det.image_key, set()).add(det.time_s)
+    for key, values in seen.items():
+        times[key] = max(values)
+    inconsistent = sum(1 for values in seen.values() if max(values) - min(values) > 1e-9)
+    return times, inconsistent
+
+
+# ----------------------------------------------------------------------------- formats
+
+
+def dict_records_to_detections(data: Any, path: str = "<dict>") -> DetectionSet:
+    """Parse the "scene/im"-keyed dict format (already loaded JSON) into a DetectionSet."""
+    if not isinstance(data, dict):
+        raise _fail(path, "top level", f"expected a dict keyed 'scene_id/im_id', got {type(data).__name__}")
+    detections: list[Detection] = []
+    keys: list[ImageKey] = []
+    for key, records in data.items():
+        parts = str(key).split("/")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise _fail(path, f"key {key!r}", "expected 'scene_id/im_id' with non-negative integers, e.g. '2/3'")
+        image_key = (int(parts[0]), int(parts[1]))
+        keys.append(image_key)
+        if not isinstance(records, list):
+            raise _fail(path, f"key {key!r}", f"expected a list of detections, got {type(records).__name__}")
+        for index, record in enumerate(records):
+            where = f"key {key!r} record {index}"
+            if not isinstance(record, dict):
+                raise _fail(path, where, f"expected a dict, got {type(record).__name__}")
+            for name in ("bbox_est", "obj_id", "score"):
+                if name not in record:
+                    raise _fail(path, where, f"missing field '{name}'")
+            detections.append(
+                Detection(
+                    scene_id=image_key[0],
+                    im_id=image_key[1],
+                    obj_id=_as_int(record["obj_id"], path, where, "obj_id"),
+                    bbox_xywh=_as_bbox(record["bbox_est"], path, where, "bbox_est"),
+                    score=_as_float(record["score"], path, where, "score"),
+                    time_s=_as_time(record.get("time"), path, where),
+                )
+            )
+    times, inconsistent = _image_times(detections, keys)
+    return DetectionSet(detections, times, "dict", path, inconsistent)
+
+
+def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bool = False) -> DetectionSet:
+    """Parse the BOP 2022/2023 COCO-style list (already loaded JSON) into a DetectionSet.
+
+    decode_masks: decode every `segmentation` RLE into `Detection.mask` ((H, W) bool) at load time;
+    off by default because a full BOP file would need gigabytes (use `detection_to_mask` instead).
+    """
+    if not isinstance(data, list):
+        raise _fail(path, "top level", f"expected a list of COCO-style records, got {type(data).__name__}")
+    detections: list[Detection] = []
+    for index, record in enumerate(data):
+        where = f"record {index}"
+        if not isinstance(record, dict):
+            raise _fail(path, where, f"expected a dict, got {type(record).__name__}")
+        for name in ("scene_id", "image_id", "category_id", "bbox", "score"):
+            if name not in record:
+                raise _fail(path, where, f"missing field '{name}'")
+        rle = _as_rle(record.get("segmentation"), path, where)
+        detections.append(
+            Detection(
+                scene_id=_as_int(record["scene_id"], path, where, "scene_id"),
+                im_id=_as_int(record["image_id"], path, where, "image_id"),
+                obj_id=_as_int(record["category_id"], path, where, "category_id"),
+                bbox_xywh=_as_bbox(record["bbox"], path, where, "bbox"),
+                score=_as_float(record["score"], path, where, "score"),
+                time_s=_as_time(record.get("time"), path, where),
+                segmentation_rle=rle,
+            )
+        )
+    if decode_masks:
+        detections = decode_detection_masks(detections)
+    times, inconsistent = _image_times(detections, (d.image_key for d in detections))
+    return DetectionSet(detections, times, "coco", path, inconsistent)
+
+
+def detect_format(data: Any) -> str:
+    """Format of already-loaded detection JSON: "dict" for a dict, "coco" for a list."""
+    if isinstance(data, dict):
+        return "dict"
+    if isinstance(data, list):
+        return "coco"
+    raise DetectionFormatError(f"cannot tell the detection format of a top-level {type(data).__name__}")
+
+
+def load_detections(path: str | os.PathLike[str], format: str = "auto", decode_masks: bool = False) -> DetectionSet:
+    """Load a detection file (dict or COCO format, plain or gzip JSON).
+
+    format: "auto" (dict -> "dict", list -> "coco"), "dict" (aliases hipose/fcos/gdrnet/yolox) or
+    "coco" (aliases bop22/bop23). Raises DetectionFormatError naming the file and the bad record.
+    """
+    fmt = _FORMAT_ALIASES.get(str(format).lower())
+    if fmt is None:
+        raise ValueError(f"unknown detection format {format!r}; expected one of {sorted(_FORMAT_ALIASES)}")
+    path = Path(path)
+    data = _read_json(path)
+    if fmt == "auto":
+        try:
+            fmt = detect_format(data)
+        except DetectionFormatError as error:
+            raise DetectionFormatError(f"{path}: {error}") from None
+    if fmt == "dict":
+        return dict_records_to_detections(data, str(path))
+    return coco_records_to_detections(data, str(path), decode_masks=decode_masks)
+
+
+# ----------------------------------------------------------------------------- masks
+
+
+def rle_to_mask(rle: Mapping[str, Any]) -> NDArray[np.bool_]:
+    """Decode a COCO RLE (compressed string or uncompressed list counts) to an (H, W) bool mask."""
+    from pycocotools import mask as mask_utils
+
+    height, width = (int(v) for v in rle["size"])
+    counts = rle["counts"]
+    if isinstance(counts, list):
+        encoded = mask_utils.frPyObjects({"counts": counts, "size": [height, width]}, height, width)
+    else:
+        encoded = {"counts": counts.encode("ascii") if isinstance(counts, str) else counts, "size": [height, width]}
+    return mask_utils.decode(encoded).astype(bool)
+
+
+def mask_to_rle(mask: NDArray[np.bool_]) -> dict[str, Any]:
+    """Encode an (H, W) bool mask as a compressed COCO RLE {"counts": str, "size": [H, W]}."""
+    from pycocotools import mask as mask_utils
+
+    if mask.ndim != 2:
+        raise ValueError(f"mask must be (H, W), got shape {mask.shape}")
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    return {"counts": rle["counts"].decode("ascii"), "size": [int(s) for s in rle["size"]]}
+
+
+def detection_to_mask(det: Detection) -> NDArray[np.bool_] | None:
+    """The detection's (H, W) bool mask: the decoded one, else decoded from its RLE, else None."""
+    if det.mask is not None:
+        return det.mask
+    if det.segmentation_rle is None:
+        return None
+    return rle_to_mask(det.segmentation_rle)
+
+
+def decode_detection_masks(detections: Sequence[Detection]) -> list[Detection]:
+    """Copies of the detections with `mask` decoded from `segmentation_rle` where present."""
+    return [
+        det if det.segmentation_rle is None or det.mask is not None
+        else _replace(det, mask=rle_to_mask(det.segmentation_rle))
+        for det in detections
+    ]
+
+
+def _replace(det: Detection, **changes: Any) -> Detection:
+    values = {name: getattr(det, name) for name in Detection.__dataclass_fields__}
+    values.update(changes)
+    return Detection(**values)
+
+
+# ----------------------------------------------------------------------------- GT oracle
+
+
+def jitter_boxes_xywh(
+    boxes_xywh: NDArray[np.float64],
+    seed: int | np.random.Generator,
+    shift_frac: float = 0.1,
+    scale_frac: float = 0.1,
+) -> NDArray[np.float64]:
+    """Randomly shift and scale boxes (GDR-Net "DZI"-style, uniform noise relative to box size).
+
+    boxes_xywh: (N, 4) [x, y, w, h] px. The centre moves by U(-shift_frac, shift_frac) * (w, h) and
+    each side is scaled by 1 + U(-scale_frac, scale_frac). Returns (N, 4) float64.
+    """
+    boxes = np.asarray(boxes_xywh, dtype=np.float64).reshape(-1, 4)
+    if shift_frac < 0 or scale_frac < 0 or scale_frac >= 1:
+        raise ValueError(f"need shift_frac >= 0 and 0 <= scale_frac < 1, got {shift_frac}, {scale_frac}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    size = boxes[:, 2:]
+    centre = boxes[:, :2] + size / 2 + rng.uniform(-shift_frac, shift_frac, size.shape) * size
+    new_size = size * (1 + rng.uniform(-scale_frac, scale_frac, size.shape))
+    return np.concatenate([centre - new_size / 2, new_size], axis=1)
+
+
+def gt_info_to_detections(
+    gt_info: Mapping[ImageKey, Sequence[Any]],
+    min_visib_fract: float = 0.0,
+    jitter_seed: int | None = None,
+    shift_frac: float = 0.1,
+    scale_frac: float = 0.1,
+    score: float = 1.0,
+    time_s: float = 0.0,
+    source: str = "scene_gt_info",
+) -> DetectionSet:
+    """GT-oracle detections from already-loaded scene_gt_info records.
+
+    gt_info: {(scene_id, im_id): [entry, ...]} with each entry either a tuple
+    (obj_id, bbox_visib [x, y, w, h] px, visib_fract) or a pair (obj_id, info) where `info` has the
+    attributes `bbox_visib` and `visib_fract` (e.g. hipose_bop.data GtInfo). Instances with no visible
+    pixels (BOP writes w = h = -1) or visib_fract < min_visib_fract give no box. jitter_seed=None
+    keeps the exact boxes; an int jitters them reproducibly (`jitter_boxes_xywh`).
+    """
+    rows: list[tuple[ImageKey, int, NDArray[np.float64]]] = []
+    for key in sorted(gt_info):
+        for index, entry in enumerate(gt_info[key]):
+            where = f"image {key[0]}/{key[1]} instance {index}"
+            if len(entry) == 3:
+                obj_id, bbox, visib = entry
+            elif len(entry) == 2:
+                obj_id, info = entry
+                bbox, visib = info.bbox_visib, info.visib_fract
+            else:
+                raise _fail(source, where, "expected (obj_id, bbox_visib, visib_fract) or (obj_id, GtInfo)")
+            box = np.asarray(bbox, dtype=np.float64).reshape(-1)
+            if box.shape != (4,):
+                raise _fail(source, where, f"bbox_visib must be [x, y, w, h], got {bbox!r}")
+            if box[2] <= 0 or box[3] <= 0 or float(visib) < min_visib_fract:
+                continue
+            rows.append(((int(key[0]), int(key[1])), int(obj_id), box))
+    boxes = np.stack([r[2] for r in rows]) if rows else np.zeros((0, 4))
+    if jitter_seed is not None and len(rows):
+        boxes = jitter_boxes_xywh(boxes, jitter_seed, shift_frac, scale_frac)
+    detections = [
+        Detection(key[0], key[1], obj_id, boxes[i], float(score), float(time_s))
+        for i, (key, obj_id, _) in enumerate(rows)
+    ]
+    times = {(int(k[0]), int(k[1])): float(time_s) for k in gt_info}
+    return DetectionSet(detections, times, "gt_oracle", source)
+
+
+# ----------------------------------------------------------------------------- filters
+
+
+def filter_by_score(dets: DetectionSet, min_score: float) -> DetectionSet:
+    """Keep detections with score >= min_score (HiPose test time uses 0.5)."""
+    return dets.with_detections([d for d in dets.detections if d.score >= min_score])
+
+
+def _ranked_within_groups(dets: DetectionSet) -> NDArray[np.int64]:
+    """(N,) rank of each detection by descending score within its (scene, im, obj) group (0 = best)."""
+    n = len(dets.detections)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = np.asarray([(d.scene_id, d.im_id, d.obj_id) for d in dets.detections], dtype=np.int64)
+    order = np.lexsort((np.arange(n), -dets.scores(), keys[:, 2], keys[:, 1], keys[:, 0]))
+    sorted_keys = keys[order]
+    new_group = np.ones(n, dtype=bool)
+    new_group[1:] = np.any(sorted_keys[1:] != sorted_keys[:-1], axis=1)
+    group_start = np.maximum.accumulate(np.where(new_group, np.arange(n), 0))
+    ranks = np.empty(n, dtype=np.int64)
+    ranks[order] = np.arange(n) - group_start
+    return ranks
+
+
+def top_k_per_object(dets: DetectionSet, k: int) -> DetectionSet:
+    """Keep the k best-scoring detections of each object in each image (file order otherwise kept)."""
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    ranks = _ranked_within_groups(dets)
+    return dets.with_detections([d for d, r in zip(dets.detections, ranks) if r < k])
+
+
+def select_instances(dets: DetectionSet, mode: str = "many") -> DetectionSet:
+    """"one": the best detection per object and image (HiPose train-time validation); "many": all."""
+    if mode == "one":
+        return top_k_per_object(dets, 1)
+    if mode == "many":
+        return dets
+    raise ValueError(f"instance mode must be 'one' or 'many', got {mode!r}")
+
+
+def targets_to_counts(targets: Iterable[Any]) -> dict[tuple[int, int, int], int]:
+    """Normalise BOP'19 targets to {(scene_id, im_id, obj_id): inst_count}.
+
+    Each target is a dict like the test_targets_bop19.json entries, an object with the attributes
+    scene_id, im_id, obj_id, inst_count (hipose_bop.data Target), or a tuple in that order.
+    """
+    counts: dict[tuple[int, int, int], int] = {}
+    for index, target in enumerate(targets):
+        if isinstance(target, Mapping):
+            values = (target.get("scene_id"), target.get("im_id"), target.get("obj_id"), target.get("inst_count", 1))
+        elif isinstance(target, (tuple, list)):
+            values = tuple(target) + (1,) * (4 - len(target)) if len(target) in (3, 4) else (None,) * 4
+        else:
+            values = tuple(getattr(target, name, None) for name in ("scene_id", "im_id", "obj_id", "inst_count"))
+        if any(v is None for v in values):
+            raise ValueError(f"target {index}: expected scene_id, im_id, obj_id, inst_count, got {target!r}")
+        key = (int(values[0]), int(values[1]), int(values[2]))
+        counts[key] = counts.get(key, 0) + int(values[3])
+    return counts
+
+
+def filter_to_targets(dets: DetectionSet, targets: Iterable[Any], limit_to_inst_count: bool = False) -> DetectionSet:
+    """Keep only detections of (scene, im, obj) listed in the targets; images not targeted are dropped.
+
+    limit_to_inst_count: also keep at most inst_count best detections per target.
+    """
+    counts = targets_to_counts(targets)
+    ranks = _ranked_within_groups(dets)
+    kept = [
+        d for d, r in zip(dets.detections, ranks)
+        if (d.scene_id, d.im_id, d.obj_id) in counts
+        and (not limit_to_inst_count or r < counts[(d.scene_id, d.im_id, d.obj_id)])
+    ]
+    out = dets.with_detections(kept)
+    target_images = {(s, i) for s, i, _ in counts}
+    out.image_times_s = {k: v for k, v in dets.image_times_s.items() if k in target_images}
+    return out
+
+
+def clip_boxes_xywh(boxes_xywh: NDArray[np.float64], width: int, height: int) -> NDArray[np.float64]:
+    """Clip (..., 4) [x, y, w, h] boxes to the image [0, width] x [0, height]; outside boxes get w/h 0."""
+    boxes = np.asarray(boxes_xywh, dtype=np.float64)
+    if boxes.shape[-1:] != (4,):
+        raise ValueError(f"boxes must have shape (..., 4), got {boxes.shape}")
+    if width <= 0 or height <= 0:
+        raise ValueError(f"image size must be positive, got width={width}, height={height}")
+    lo = np.array([0.0, 0.0])
+    hi = np.array([float(width), float(height)])
+    x0 = np.clip(boxes[..., :2], lo, hi)
+    x1 = np.clip(boxes[..., :2] + boxes[..., 2:], lo, hi)
+    return np.concatenate([x0, np.maximum(x1 - x0, 0.0)], axis=-1)
+
+
+def truncate_boxes_xywh(boxes_xywh: NDArray[np.float64]) -> NDArray[np.int64]:
+    """(..., 4) boxes truncated toward zero like Python int(), as HiPose does on load (parity)."""
+    return np.trunc(np.asarray(boxes_xywh, dtype=np.float64)).astype(np.int64)
+
+
+def clip_detections(dets: DetectionSet, width: int, height: int, drop_empty: bool = True) -> DetectionSet:
+    """Clip every box to the image; drop_empty removes boxes with no area left inside the image."""
+    clipped = clip_boxes_xywh(dets.boxes_xywh(), width, height)
+    kept = [
+        _replace(d, bbox_xywh=box) for d, box in zip(dets.detections, clipped)
+        if not drop_empty or (box[2] > 0 and box[3] > 0)
+    ]
+    return dets.with_detections(kept)
+
+
+def filter_detections(
+    dets: DetectionSet,
+    min_score: float | None = None,
+    top_k: int | None = None,
+    targets: Iterable[Any] | None = None,
+    limit_to_inst_count: bool = False,
+    image_size: tuple[int, int] | None = None,
+) -> DetectionSet:
+    """All filters in one call, applied in this order: clip to image_size (W, H) and drop empty boxes,
+    score threshold, targets (optionally at most inst_count per target), top-k per object and image.
+
+    HiPose test-time parity is `filter_detections(dets, min_score=0.5)` (every instance >= 0.5).
+    """
+    if image_size is not None:
+        dets = clip_detections(dets, int(image_size[0]), int(image_size[1]))
+    if min_score is not None:
+        dets = filter_by_score(dets, min_score)
+    if targets is not None:
+        dets = filter_to_targets(dets, targets, limit_to_inst_count=limit_to_inst_count)
+    if top_k is not None:
+        dets = top_k_per_object(dets, top_k)
+    return dets
+
+
+# ----------------------------------------------------------------------------- summary and writers
+
+
+def summarize_detections(dets: DetectionSet) -> DetectionSummary:
+    """Counts and ranges of a DetectionSet (what the CLI prints)."""
+    per_image = np.asarray([len(v) for v in dets.by_image().values()], dtype=np.int64)
+    scores = dets.scores()
+    times = np.asarray([t for t in dets.image_times_s.values() if not math.isnan(t)], dtype=np.float64)
+    boxes = dets.boxes_xywh()
+    return DetectionSummary(
+        source=dets.source,
+        format=dets.format,
+        images=len(dets.image_times_s),
+        images_without_detections=int(np.sum(per_image == 0)) if per_image.size else 0,
+        detections=len(dets.detections),
+        obj_ids=dets.obj_ids,
+        detections_per_image_min=int(per_image.min()) if per_image.size else 0,
+        detections_per_image_max=int(per_image.max()) if per_image.size else 0,
+        score_min=float(scores.min()) if scores.size else None,
+        score_max=float(scores.max()) if scores.size else None,
+        time_s_min=float(times.min()) if times.size else None,
+        time_s_max=float(times.max()) if times.size else None,
+        inconsistent_time_images=dets.inconsistent_time_images,
+        with_segmentation=sum(1 for d in dets.detections if d.segmentation_rle is not None or d.mask is not None),
+        boxes_with_negative_origin=int(np.sum(np.any(boxes[:, :2] < 0, axis=1))) if boxes.size else 0,
+    )
+
+
+def _json_time(time_s: float) -> float:
+    return -1.0 if math.isnan(time_s) else float(time_s)
+
+
+def detections_to_dict_records(dets: DetectionSet) -> dict[str, list[dict[str, Any]]]:
+    """The "scene/im"-keyed dict format (every covered image is a key, numerically sorted)."""
+    groups = dets.by_image()
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key in sorted(groups):
+        time_s = dets.image_times_s.get(key, math.nan)
+        out[f"{key[0]}/{key[1]}"] = [
+            {
+                "bbox_est": [float(v) for v in d.bbox_xywh],
+                "obj_id": int(d.obj_id),
+                "score": float(d.score),
+                "time": _json_time(time_s),
+            }
+            for d in groups[key]
+        ]
+    return out
+
+
+def detections_to_coco_records(dets: DetectionSet) -> list[dict[str, Any]]:
+    """The BOP 2022/2023 COCO-style list (segmentation written as compressed RLE where known)."""
+    records = []
+    for d in dets.detections:
+        record: dict[str, Any] = {
+            "bbox": [float(v) for v in d.bbox_xywh],
+            "category_id": int(d.obj_id),
+            "image_id": int(d.im_id),
+            "scene_id": int(d.scene_id),
+            "score": float(d.score),
+            "time": _json_time(dets.image_times_s.get(d.image_key, math.nan)),
+        }
+        if d.segmentation_rle is not None:
+            rle = d.segmentation_rle
+            record["segmentation"] = mask_to_rle(rle_to_mask(rle)) if isinstance(rle["counts"], list) else rle
+        elif d.mask is not None:
+            record["segmentation"] = mask_to_rle(d.mask)
+        records.append(record)
+    return records
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            data = text.encode("utf-8")
+            handle.write(gzip.compress(data) if path.suffix == ".gz" else data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_detections_dict_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:
+    """Write the dict format atomically (temp file + rename), one image key per line."""
+    records = detections_to_dict_records(dets)
+    lines = [f"  {json.dumps(key)}: {json.dumps(value)}" for key, value in records.items()]
+    text = "{\n" + ",\n".join(lines) + "\n}\n" if lines else "{}\n"
+    _write_text_atomic(Path(path), text)
+
+
+def save_detections_coco_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:
+    """Write the BOP COCO-style list atomically, one record per line; gzip if the name ends in .gz."""
+    records = detections_to_coco_records(dets)
+    lines = [f"  {json.dumps(r, sort_keys=True)}" for r in records]
+    text = "[\n" + ",\n".join(lines) + "\n]\n" if lines else "[]\n"
+    _write_text_atomic(Path(path), text)

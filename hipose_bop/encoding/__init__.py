@@ -1,0 +1,86 @@
+"""Hierarchical binary surface encoding (HiPose §3.1, hipose.md §2-3): mesh upsampling, balanced
+hierarchical 2-means codes, per-code correspondence points, the persisted ``models_codes/`` files,
+and per-pixel / per-point code labels. Region tables live in ``hipose_bop.encoding.tables``
+(imported directly by the solvers)."""
+
+from hipose_bop.encoding.figure import plot_code_levels
+from hipose_bop.encoding.hierarchy import segment_kmeans2, vertices_to_codes
+from hipose_bop.encoding.labels import (
+    CODE_OBJECT_OFFSET,
+    cache_code_labels,
+    code_bits,
+    code_image_to_rgba,
+    code_label_path,
+    codes_to_bits,
+    encoding_to_renderer,
+    load_code_label_png,
+    render_code_image,
+    rgba_to_code_image,
+    save_code_label_png,
+)
+from hipose_bop.encoding.original import (
+    faces_to_flat_colour_mesh,
+    import_original_encodings,
+    original_files_to_encoding,
+    read_gt_color_ply,
+    write_gt_color_ply,
+)
+from hipose_bop.encoding.surface import (
+    FORMAT_VERSION,
+    EncodingFileError,
+    StaleEncodingError,
+    SurfaceEncoding,
+    encode_dataset,
+    encoding_path,
+    face_codes_to_code_points,
+    file_sha256,
+    load_dataset_encoding,
+    load_encoding,
+    mesh_to_encoding,
+    read_corres_points_txt,
+    resolve_model_kind,
+    save_encoding,
+    vertex_codes_to_face_codes,
+    write_corres_points_txt,
+)
+from hipose_bop.encoding.upsample import edge_length_spread, mesh_to_upsampled
+
+__all__ = [
+    "CODE_OBJECT_OFFSET",
+    "FORMAT_VERSION",
+    "EncodingFileError",
+    "StaleEncodingError",
+    "SurfaceEncoding",
+    "cache_code_labels",
+    "code_bits",
+    "code_image_to_rgba",
+    "code_label_path",
+    "codes_to_bits",
+    "edge_length_spread",
+    "encode_dataset",
+    "encoding_path",
+    "encoding_to_renderer",
+    "face_codes_to_code_points",
+    "faces_to_flat_colour_mesh",
+    "file_sha256",
+    "import_original_encodings",
+    "load_dataset_encoding",
+    "load_code_label_png",
+    "load_encoding",
+    "mesh_to_encoding",
+    "mesh_to_upsampled",
+    "original_files_to_encoding",
+    "plot_code_levels",
+    "read_corres_points_txt",
+    "read_gt_color_ply",
+    "render_code_image",
+    "resolve_model_kind",
+    "rgba_to_code_image",
+    "save_code_label_png",
+    "save_encoding",
+    "segment_kmeans2",
+    "vertex_codes_to_face_codes",
+    "vertices_to_codes",
+    "write_corres_points_txt",
+    "write_gt_color_ply",
+]

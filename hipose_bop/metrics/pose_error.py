@@ -1,0 +1,480 @@
+"""BOP pose errors with bop_toolkit's argument order and units (``bop_toolkit_lib/pose_error.py``).
+
+Units: vertices, translations and depth in mm, rotations (3, 3), K (3, 3); errors in mm (add, adi,
+mssd, te), px (mspd, proj), degrees (re) or unitless (vsd, cus). Semantics follow bop_protocol §2 to
+the letter; speed comes from exact reformulations, not approximations:
+
+- MSSD: for a fixed symmetry the distance ``|A x + b|`` is convex in x, so its maximum over the
+  vertices is attained on a convex-hull vertex; the hull (scipy.spatial.ConvexHull) is computed once
+  per model (:class:`PointModel`).
+- MSSD and MSPD: symmetries are pruned with exact lower bounds. The maximum over a subset of vertices
+  never exceeds the maximum over all vertices, so a symmetry whose subset maximum already reaches the
+  best full value cannot be the minimiser and is skipped.
+- ADI: the nearest-neighbour tree is built once per model in the model frame (the query points are
+  moved into the estimate's frame by R_e^T, which preserves distances for a rotation); bop_toolkit
+  builds a new tree on every call. Non-orthonormal R_e falls back to bop_toolkit's construction.
+- VSD: distances and visibility are evaluated only on the pixels where either rendered depth is
+  non-zero; every other pixel is outside both visibility masks by definition.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import ConvexHull, QhullError, cKDTree
+
+from hipose_bop.metrics._nn import HAVE_NUMBA, GridIndex, grid_nearest_distances
+from hipose_bop.metrics.symmetry import symmetries_to_arrays
+
+__all__ = [
+    "DepthRenderer",
+    "PointModel",
+    "as_point_model",
+    "add",
+    "adi",
+    "mssd",
+    "mspd",
+    "re",
+    "te",
+    "proj",
+    "cus",
+    "vsd",
+    "vsd_from_depths",
+    "depth_im_to_dist_im",
+    "estimate_visib_mask_gt",
+    "estimate_visib_mask_est",
+    "overlapping_sphere_projections",
+]
+
+
+class DepthRenderer(Protocol):
+    """Anything with ``render_depth(obj_id, R, t_mm, K) -> (H, W) float32 mm`` (0 = background)."""
+
+    def render_depth(self, obj_id: int, R: NDArray[np.float64], t_mm: NDArray[np.float64],
+                     K: NDArray[np.float64]) -> NDArray[np.float32]: ...
+
+
+def _vec3(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.size != 3:
+        raise ValueError(f"{name} must hold 3 numbers (mm); got shape {arr.shape}")
+    return arr.reshape(3)
+
+
+def _mat3(name: str, value: ArrayLike) -> NDArray[np.float64]:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (3, 3) and arr.size != 9:
+        raise ValueError(f"{name} must be a (3, 3) matrix; got shape {arr.shape}")
+    arr = arr.reshape(3, 3)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite values")
+    return arr
+
+
+def _farthest_point_subset(pts: NDArray[np.float64], count: int) -> NDArray[np.int64]:
+    """Deterministic farthest-point sampling of ``count`` indices (starting at the point farthest from
+    the centroid); spreads the pruning probes over the whole hull."""
+    n = len(pts)
+    if n <= count:
+        return np.arange(n)
+    chosen = np.empty(count, dtype=np.int64)
+    chosen[0] = int(np.argmax(np.sum((pts - pts.mean(0)) ** 2, axis=1)))
+    dist = np.sum((pts - pts[chosen[0]]) ** 2, axis=1)
+    for k in range(1, count):  # loop over probes (<= 64), each step vectorised over points
+        chosen[k] = int(np.argmax(dist))
+        dist = np.minimum(dist, np.sum((pts - pts[chosen[k]]) ** 2, axis=1))
+    return chosen
+
+
+@dataclass
+class PointModel:
+    """Per-model precomputation shared by every error call.
+
+    pts: (N, 3) float64 mm (the evaluation vertices, e.g. models_eval); hull_idx: (H,) indices of the
+    convex-hull vertices (all points if the hull is degenerate); probe_idx: (P,) indices into pts of
+    a farthest-point subset of the hull used for lower bounds.
+    """
+
+    pts: NDArray[np.float64]
+    hull_idx: NDArray[np.int64]
+    probe_idx: NDArray[np.int64]
+    _tree: cKDTree | None = field(default=None, repr=False)
+    _grid: GridIndex | None = field(default=None, repr=False)
+
+    @classmethod
+    def from_points(cls, pts: ArrayLike, n_probe: int = 48) -> PointModel:
+        arr = np.ascontiguousarray(np.asarray(pts, dtype=np.float64))
+        if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+            raise ValueError(f"model points must be a non-empty (N, 3) array (mm); got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("model points contain non-finite values")
+        try:
+            hull_idx = np.asarray(ConvexHull(arr).vertices, dtype=np.int64)
+        except (QhullError, ValueError):
+            # Flat or tiny point sets have no 3D hull: every point stays a candidate (still exact).
+            hull_idx = np.arange(len(arr), dtype=np.int64)
+        probe_idx = hull_idx[_farthest_point_subset(arr[hull_idx], n_probe)]
+        return cls(arr, hull_idx, probe_idx)
+
+    @property
+    def hull_pts(self) -> NDArray[np.float64]:
+        return self.pts[self.hull_idx]
+
+    @property
+    def probe_pts(self) -> NDArray[np.float64]:
+        return self.pts[self.probe_idx]
+
+    @property
+    def tree(self) -> cKDTree:
+        """cKDTree on the model-frame points (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.pts)
+        return self._tree
+
+    @property
+    def grid(self) -> GridIndex:
+        """Voxel grid on the model-frame points for the exact compiled ADI search (built on first use)."""
+        if self._grid is None:
+            self._grid = GridIndex.build(self.pts)
+        return self._grid
+
+
+def as_point_model(pts: ArrayLike | PointModel) -> PointModel:
+    """Pass a PointModel through; wrap a raw (N, 3) array (pass a PointModel to reuse the hull)."""
+    return pts if isinstance(pts, PointModel) else PointModel.from_points(pts)
+
+
+def _raw_points(pts: ArrayLike | PointModel) -> NDArray[np.float64]:
+    if isinstance(pts, PointModel):
+        return pts.pts
+    arr = np.asarray(pts, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or len(arr) == 0:
+        raise ValueError(f"pts must be a non-empty (N, 3) array (mm); got shape {arr.shape}")
+    return arr
+
+
+def _transform(pts: NDArray[np.float64], R: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray[np.float64]:
+    return pts @ R.T + t
+
+
+def _project(pts: NDArray[np.float64], K: NDArray[np.float64], R: NDArray[np.float64],
+             t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """bop_toolkit ``misc.project_pts``: P = K [R|t], then divide by the third row; (N, 2) px."""
+    uvw = pts @ (K @ R).T + K @ t
+    return uvw[:, :2] / uvw[:, 2:3]
+
+
+def _project_many(pts: NDArray[np.float64], K: NDArray[np.float64], R: NDArray[np.float64],
+                  t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Projections (S, N, 2) for S poses R (S, 3, 3), t (S, 3)."""
+    KR = K[None] @ R
+    Kt = t @ K.T
+    uvw = pts[None] @ np.swapaxes(KR, 1, 2) + Kt[:, None, :]
+    return uvw[..., :2] / uvw[..., 2:3]
+
+
+def _min_of_max_pruned(
+    n_syms: int,
+    levels: Sequence[Callable[[NDArray[np.int64]], NDArray[np.float64]]],
+    chunk: int = 16,
+) -> float:
+    """min over s of f(s) where ``levels[-1](ids)`` is the exact f and every earlier level returns a
+    lower bound of f (the max over a vertex subset). Exact: a symmetry is discarded only when one of
+    its lower bounds is already >= a value f(s') actually attained."""
+    ids = np.arange(n_syms)
+    exact = levels[-1]
+    if len(levels) == 1 or n_syms <= chunk:
+        return float(np.min(exact(ids)))
+    lb = levels[0](ids)
+    order = np.argsort(lb, kind="stable")
+    best = float(exact(order[:1])[0])
+    cand = order[1:]
+    cand_lb = lb[cand]
+    for level in levels[1:-1]:
+        cand = cand[cand_lb < best]
+        if cand.size == 0:
+            return best
+        cand_lb = level(cand)
+        resort = np.argsort(cand_lb, kind="stable")
+        cand, cand_lb = cand[resort], cand_lb[resort]
+    for start in range(0, cand.size, chunk):  # chunks of candidates, cheapest bound first
+        if cand_lb[start] >= best:
+            break  # sorted bounds: no later candidate can beat best
+        block = cand[start : start + chunk]
+        block = block[cand_lb[start : start + chunk] < best]
+        best = min(best, float(np.min(exact(block))))
+    return best
+
+
+# ----------------------------------------------------------------------------------------- errors
+
+
+def add(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: ArrayLike | PointModel) -> float:
+    """Average Distance of model points (ADD) [mm]: mean over x of |(R_e x + t_e) - (R_g x + t_g)|."""
+    P = _raw_points(pts)
+    e = _transform(P, _mat3("R_e", R_e), _vec3("t_e", t_e)) - _transform(P, _mat3("R_g", R_g), _vec3("t_g", t_g))
+    return float(np.linalg.norm(e, axis=1).mean())
+
+
+def _is_rotation(R: NDArray[np.float64], tol: float = 1e-9) -> bool:
+    return bool(np.max(np.abs(R.T @ R - np.eye(3))) < tol and np.linalg.det(R) > 0)
+
+
+def adi(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: ArrayLike | PointModel) -> float:
+    """ADD-S / ADI [mm]: mean over GT-posed vertices of the distance to the nearest estimate-posed
+    vertex (bop_toolkit: cKDTree on the estimated points, queried with the GT points, k = 1)."""
+    R_e, t_e, R_g, t_g = _mat3("R_e", R_e), _vec3("t_e", t_e), _mat3("R_g", R_g), _vec3("t_g", t_g)
+    model = pts if isinstance(pts, PointModel) else None
+    P = _raw_points(pts)
+    pts_gt = _transform(P, R_g, t_g)
+    if model is not None and _is_rotation(R_e):
+        # Nearest neighbour is rigid-invariant: search the model-frame points with R_e^T (x_gt - t_e).
+        query = (pts_gt - t_e) @ R_e
+        # |q_i - x_i| is attained by a model point (x_i itself): an exact starting bound per query.
+        bounds = np.sqrt(np.sum((query - P) ** 2, axis=1))
+        if HAVE_NUMBA:
+            return float(grid_nearest_distances(model.grid, query, bounds).mean())
+        bound = float(bounds.max()) * (1 + 1e-9) + 1e-9  # no query has its nearest point farther
+        return float(model.tree.query(query, k=1, distance_upper_bound=bound)[0].mean())
+    pts_est = _transform(P, R_e, t_e)
+    dist, _ = cKDTree(pts_est).query(pts_gt, k=1)
+    return float(dist.mean())
+
+
+def mssd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: ArrayLike | PointModel,
+         syms: Any) -> float:
+    """Maximum Symmetry-aware Surface Distance [mm]:
+    min over s of max over x of |(R_e x + t_e) - (R_g (R_s x + t_s) + t_g)|.
+
+    syms: bop-style list of {"R", "t"} (see get_symmetry_transformations) or (R (S,3,3), t (S,3)).
+    """
+    R_e, t_e, R_g, t_g = _mat3("R_e", R_e), _vec3("t_e", t_e), _mat3("R_g", R_g), _vec3("t_g", t_g)
+    model = as_point_model(pts)
+    R_s, t_s = symmetries_to_arrays(syms)
+    R_gs = R_g[None] @ R_s
+    t_gs = t_s @ R_g.T + t_g
+    probe, hull = model.probe_pts, model.hull_pts
+    hull_est = _transform(hull, R_e, t_e)
+    probe_est = _transform(probe, R_e, t_e)
+
+    def max_dist(points: NDArray[np.float64], points_est: NDArray[np.float64]) -> Callable:
+        def fn(ids: NDArray[np.int64]) -> NDArray[np.float64]:
+            moved = points[None] @ np.swapaxes(R_gs[ids], 1, 2) + t_gs[ids][:, None, :]
+            return np.sqrt(np.max(np.sum((points_est[None] - moved) ** 2, axis=2), axis=1))
+        return fn
+
+    return _min_of_max_pruned(len(R_s), [max_dist(probe, probe_est), max_dist(hull, hull_est)])
+
+
+def mspd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: ArrayLike,
+         pts: ArrayLike | PointModel, syms: Any) -> float:
+    """Maximum Symmetry-aware Projection Distance [px]:
+    min over s of max over x of |pi(K, R_e, t_e, x) - pi(K, R_g R_s, R_g t_s + t_g, x)|."""
+    R_e, t_e, R_g, t_g = _mat3("R_e", R_e), _vec3("t_e", t_e), _mat3("R_g", R_g), _vec3("t_g", t_g)
+    K = _mat3("K", K)
+    model = as_point_model(pts)
+    R_s, t_s = symmetries_to_arrays(syms)
+    R_gs = R_g[None] @ R_s
+    t_gs = t_s @ R_g.T + t_g
+    proj_est = _project(model.pts, K, R_e, t_e)
+
+    def max_px(index: NDArray[np.int64] | None) -> Callable:
+        points = model.pts if index is None else model.pts[index]
+        est = proj_est if index is None else proj_est[index]
+
+        def fn(ids: NDArray[np.int64]) -> NDArray[np.float64]:
+            out = np.empty(len(ids))
+            step = max(1, 2_000_000 // (3 * len(points)))  # bound the (S, N, 3) temporaries
+            for start in range(0, len(ids), step):
+                sub = ids[start : start + step]
+                moved = _project_many(points, K, R_gs[sub], t_gs[sub])
+                out[start : start + step] = np.sqrt(np.max(np.sum((est[None] - moved) ** 2, axis=2), axis=1))
+            return out
+        return fn
+
+    # Projection distances are not convex in x, so the exact level is every vertex; the hull and its
+    # probes only provide lower bounds.
+    return _min_of_max_pruned(len(R_s), [max_px(model.probe_idx), max_px(model.hull_idx), max_px(None)], chunk=4)
+
+
+def re(R_e: ArrayLike, R_g: ArrayLike) -> float:
+    """Rotational error [deg]: arccos((tr(R_e inv(R_g)) - 1) / 2), clipped, with np.linalg.inv as
+    in bop_toolkit (GT rotations are not exactly orthonormal)."""
+    R_e, R_g = _mat3("R_e", R_e), _mat3("R_g", R_g)
+    error_cos = float(0.5 * (np.trace(R_e.dot(np.linalg.inv(R_g))) - 1.0))
+    error_cos = min(1.0, max(-1.0, error_cos))
+    return float(np.rad2deg(np.arccos(error_cos)))
+
+
+def te(t_e: ArrayLike, t_g: ArrayLike) -> float:
+    """Translational error [mm]: |t_g - t_e|."""
+    return float(np.linalg.norm(_vec3("t_g", t_g) - _vec3("t_e", t_e)))
+
+
+def proj(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: ArrayLike,
+         pts: ArrayLike | PointModel) -> float:
+    """Average projection distance [px]: mean over x of |pi_e(x) - pi_g(x)|."""
+    P = _raw_points(pts)
+    K = _mat3("K", K)
+    e = _project(P, K, _mat3("R_e", R_e), _vec3("t_e", t_e)) - _project(P, K, _mat3("R_g", R_g), _vec3("t_g", t_g))
+    return float(np.linalg.norm(e, axis=1).mean())
+
+
+def cus(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: ArrayLike,
+        renderer: DepthRenderer, obj_id: int) -> float:
+    """Complement over Union of rendered Silhouettes: 1 - |M_e & M_g| / |M_e | M_g| (1 if empty)."""
+    K = _mat3("K", K)
+    mask_e = renderer.render_depth(obj_id, _mat3("R_e", R_e), _vec3("t_e", t_e), K) > 0
+    mask_g = renderer.render_depth(obj_id, _mat3("R_g", R_g), _vec3("t_g", t_g), K) > 0
+    union = int(np.count_nonzero(mask_e | mask_g))
+    if union == 0:
+        return 1.0
+    return 1.0 - int(np.count_nonzero(mask_e & mask_g)) / float(union)
+
+
+# -------------------------------------------------------------------------------------------- VSD
+
+
+def _pixel_rays(idx: NDArray[np.int64], width: int, K: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
+    # Integer pixel indices (not centres), exactly as bop_toolkit misc.Precomputer.
+    xs = idx % width
+    ys = idx // width
+    return (xs - K[0, 2]) / np.float64(K[0, 0]), (ys - K[1, 2]) / np.float64(K[1, 1])
+
+
+def _dist(pre_x: NDArray, pre_y: NDArray, depth: NDArray) -> NDArray[np.float64]:
+    return np.sqrt(np.multiply(pre_x, depth) ** 2 + np.multiply(pre_y, depth) ** 2 + depth.astype(np.float64) ** 2)
+
+
+def depth_im_to_dist_im(depth_mm: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
+    """Distance image (H, W) float64 [mm] from a depth image (H, W) [mm]: sqrt(X^2 + Y^2 + Z^2) with
+    X = Z (x - cx) / fx for integer pixel x (bop_toolkit ``depth_im_to_dist_im_fast``); 0 where Z = 0."""
+    depth = np.asarray(depth_mm)
+    if depth.ndim != 2:
+        raise ValueError(f"depth must be (H, W); got shape {depth.shape}")
+    K = _mat3("K", K)
+    pre_x, pre_y = _pixel_rays(np.arange(depth.size), depth.shape[1], K)
+    return _dist(pre_x, pre_y, depth.reshape(-1)).reshape(depth.shape)
+
+
+def _visib(d_test: NDArray, d_model: NDArray, delta: float) -> NDArray[np.bool_]:
+    # bop19 mode; the difference is taken in float32 as bop_toolkit does.
+    d_diff = d_model.astype(np.float32) - d_test.astype(np.float32)
+    return np.logical_and(np.logical_or(d_diff <= np.float32(delta), d_test == 0), d_model > 0)
+
+
+def estimate_visib_mask_gt(d_test: ArrayLike, d_gt: ArrayLike, delta: float) -> NDArray[np.bool_]:
+    """GT visibility mask (bop19): (D_g > 0) & ((D_g - D_test <= delta) | (D_test == 0)), in float32."""
+    return _visib(np.asarray(d_test), np.asarray(d_gt), delta)
+
+
+def estimate_visib_mask_est(
+    d_test: ArrayLike, d_est: ArrayLike, visib_gt: ArrayLike, delta: float
+) -> NDArray[np.bool_]:
+    """Estimate visibility mask (bop19): the same rule, OR-ed with (visib_gt & D_e > 0)."""
+    d_est = np.asarray(d_est)
+    return np.logical_or(_visib(np.asarray(d_test), d_est, delta), np.logical_and(visib_gt, d_est > 0))
+
+
+def _check_depth(name: str, depth: ArrayLike, shape: tuple[int, ...] | None) -> NDArray:
+    arr = np.asarray(depth)
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be an (H, W) depth image in mm; got shape {arr.shape}")
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} has shape {arr.shape}; expected {shape} like depth_test")
+    return arr
+
+
+def vsd_from_depths(
+    depth_est: ArrayLike,
+    depth_gt: ArrayLike,
+    depth_test: ArrayLike,
+    K: ArrayLike,
+    delta: float,
+    taus: Sequence[float] | ArrayLike,
+    normalized_by_diameter: bool,
+    diameter: float,
+    cost_type: str = "step",
+) -> list[float]:
+    """VSD for already rendered depths (H, W) [mm]; one error per tau (bop_protocol §2, vsd steps 2-4).
+
+    Only pixels where depth_est > 0 or depth_gt > 0 can be visible, so the distance images and masks
+    are computed there alone (same values as the full-image computation).
+    """
+    d_test_im = _check_depth("depth_test", depth_test, None)
+    d_est_im = _check_depth("depth_est", depth_est, d_test_im.shape)
+    d_gt_im = _check_depth("depth_gt", depth_gt, d_test_im.shape)
+    K = _mat3("K", K)
+    taus_arr = np.asarray(taus, dtype=np.float64).reshape(-1)
+    if cost_type not in ("step", "tlinear"):
+        raise ValueError(f"vsd: cost_type must be 'step' or 'tlinear'; got {cost_type!r}")
+    flat_est, flat_gt = d_est_im.reshape(-1), d_gt_im.reshape(-1)
+    roi = np.flatnonzero((flat_est > 0) | (flat_gt > 0))
+    if roi.size == 0:
+        return [1.0] * len(taus_arr)
+    pre_x, pre_y = _pixel_rays(roi, d_test_im.shape[1], K)
+    dist_test = _dist(pre_x, pre_y, d_test_im.reshape(-1)[roi])
+    dist_gt = _dist(pre_x, pre_y, flat_gt[roi])
+    dist_est = _dist(pre_x, pre_y, flat_est[roi])
+    visib_gt = _visib(dist_test, dist_gt, delta)
+    visib_est = np.logical_or(_visib(dist_test, dist_est, delta), np.logical_and(visib_gt, dist_est > 0))
+    inter = visib_gt & visib_est
+    union_count = int(np.count_nonzero(visib_gt | visib_est))
+    if union_count == 0:
+        return [1.0] * len(taus_arr)
+    comp_count = union_count - int(np.count_nonzero(inter))
+    dists = np.abs(dist_gt[inter] - dist_est[inter])
+    if normalized_by_diameter:
+        dists /= diameter
+    if cost_type == "step":
+        # count(d >= tau) for every tau at once from the sorted distances (exact).
+        below = np.searchsorted(np.sort(dists), taus_arr, side="left")
+        costs = dists.size - below
+    else:
+        costs = np.minimum(dists[None, :] / taus_arr[:, None], 1.0).sum(axis=1)
+    return [float((c + comp_count) / float(union_count)) for c in costs]
+
+
+def vsd(
+    R_est: ArrayLike,
+    t_est: ArrayLike,
+    R_gt: ArrayLike,
+    t_gt: ArrayLike,
+    depth_test: ArrayLike,
+    K: ArrayLike,
+    delta: float,
+    taus: Sequence[float] | ArrayLike,
+    normalized_by_diameter: bool,
+    diameter: float,
+    renderer: DepthRenderer,
+    obj_id: int,
+    cost_type: str = "step",
+) -> list[float]:
+    """Visible Surface Discrepancy (bop_toolkit argument order): renders both poses with
+    ``renderer.render_depth`` and returns one error per tau (1.0 for each tau when nothing is visible).
+
+    depth_test: (H, W) measured depth in mm (float32 as BOP loads it); delta [mm]; taus relative to
+    the diameter when ``normalized_by_diameter``.
+    """
+    K = _mat3("K", K)
+    depth_est = renderer.render_depth(obj_id, _mat3("R_est", R_est), _vec3("t_est", t_est), K)
+    depth_gt = renderer.render_depth(obj_id, _mat3("R_gt", R_gt), _vec3("t_gt", t_gt), K)
+    return vsd_from_depths(depth_est, depth_gt, depth_test, K, delta, taus, normalized_by_diameter,
+                           diameter, cost_type)
+
+
+def overlapping_sphere_projections(radius: float, p1: ArrayLike, p2: ArrayLike) -> bool:
+    """bop_toolkit ``misc.overlapping_sphere_projections``: whether the image projections of two
+    spheres of ``radius`` centred at p1, p2 (camera frame, mm) may overlap (False if a z is 0)."""
+    p1, p2 = _vec3("p1", p1), _vec3("p2", p2)
+    if p1[2] == 0 or p2[2] == 0:
+        return False
+    proj1 = (p1 / p1[2])[:2]
+    proj2 = (p2 / p2[2])[:2]
+    proj_dist = np.linalg.norm(proj1 - proj2)
+    proj_dist_thresh = radius * (1.0 / p1[2] + 1.0 / p2[2])
+    return bool(proj_dist < proj_dist_thresh)

@@ -1,0 +1,48 @@
+"""The HiPose network (`hipose.md` §6): presets, pure-torch RandLA point branch, PSP decoder,
+the FFB6D-style fusion network and the original-checkpoint converter."""
+
+from hipose_bop.model.convert import (
+    CheckpointError,
+    ConversionReport,
+    compare_state_dict,
+    extract_state_dict,
+    load_checkpoint_file,
+    load_original_checkpoint,
+    original_to_ours,
+    ours_to_original,
+    read_key_list,
+    save_original_checkpoint,
+)
+from hipose_bop.model.network import (
+    HiPoseNet,
+    build_network,
+    count_parameters,
+    synthetic_inputs,
+)
+from hipose_bop.model.presets import PRESETS, NetworkConfig, get_preset, n_points_for_crop, preset_names
+from hipose_bop.model.randla import build_point_indices, knn_indices, point_index_shapes
+
+__all__ = [
+    "PRESETS",
+    "CheckpointError",
+    "ConversionReport",
+    "HiPoseNet",
+    "NetworkConfig",
+    "build_network",
+    "build_point_indices",
+    "compare_state_dict",
+    "count_parameters",
+    "extract_state_dict",
+    "get_preset",
+    "knn_indices",
+    "load_checkpoint_file",
+    "load_original_checkpoint",
+    "n_points_for_crop",
+    "original_to_ours",
+    "ours_to_original",
+    "point_index_shapes",
+    "preset_names",
+    "read_key_list",
+    "save_original_checkpoint",
+    "synthetic_inputs",
+]

@@ -1,0 +1,385 @@
+"""BOP19 results CSV: load, save (atomic), validate and merge (layer 1; imports nothing above numpy).
+
+Format (bop_protocol §6): header ``scene_id,im_id,obj_id,score,R,t,time`` on line 1 (a UTF-8 BOM before
+it is tolerated, as bop_toolkit checks ``header in line``), then one estimate per line with 7
+comma-separated fields; R = 9 space-separated numbers (row-major), t = 3 numbers in mm, time in seconds
+(-1 = unknown). All estimates of one image must carry the same time within 1 ms (bop_toolkit
+``inout.check_consistent_timings``). File names follow ``METHOD_DATASET-SPLIT[-TYPE][_ID].csv``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BOP19_HEADER",
+    "TIME_TOLERANCE_S",
+    "PoseEstimate",
+    "Problem",
+    "ResultFileName",
+    "parse_result_filename",
+    "load_bop19_csv",
+    "save_bop19_csv_atomic",
+    "validate_bop19_csv",
+    "check_consistent_timings",
+    "estimates_to_image_times",
+    "merge_bop19_csvs",
+]
+
+BOP19_HEADER = "scene_id,im_id,obj_id,score,R,t,time"
+TIME_TOLERANCE_S = 0.001
+_BOM = "\ufeff"
+
+
+@dataclass
+class PoseEstimate:
+    """One pose estimate of a BOP19 results file.
+
+    R: (3, 3) float64 rotation (model -> camera), t_mm: (3,) float64 translation in mm,
+    time_s: processing time of the whole image in seconds (-1 if unknown).
+    """
+
+    scene_id: int
+    im_id: int
+    obj_id: int
+    score: float
+    R: NDArray[np.float64]
+    t_mm: NDArray[np.float64]
+    time_s: float = -1.0
+
+    def __post_init__(self) -> None:
+        self.R = np.asarray(self.R, dtype=np.float64).reshape(3, 3)
+        self.t_mm = np.asarray(self.t_mm, dtype=np.float64).reshape(3)
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem found by :func:`validate_bop19_csv`; ``line`` is 1-based (None = whole file)."""
+
+    path: str
+    line: int | None
+    field: str
+    value: str
+    message: str
+
+    def __str__(self) -> str:
+        where = f"{self.path}:{self.line}" if self.line is not None else self.path
+        return f"{where}: {self.field}: {self.message} (got {self.value!r})"
+
+
+@dataclass(frozen=True)
+class ResultFileName:
+    """Parts of a result file name ``METHOD_DATASET-SPLIT[-TYPE][_ID].csv``."""
+
+    method: str
+    dataset: str
+    split: str
+    split_type: str | None = None
+    optional_id: str | None = None
+
+
+_NAME_RE = re.compile(r"^(?P<stem>.+?)\.(?P<ext>csv|json|json\.gz)$")
+
+
+def parse_result_filename(path: str | os.PathLike[str]) -> ResultFileName:
+    """Parse ``METHOD_DATASET-SPLIT[-TYPE][_ID].{csv,json,json.gz}`` like bop_toolkit
+    ``inout.parse_result_filename``: the method is the text before the first "_", the dataset
+    and split come from the second "_" field split on "-"."""
+    name = Path(path).name
+    match = _NAME_RE.match(name)
+    if match is None:
+        raise ValueError(f"{name}: result file name must end with .csv, .json or .json.gz")
+    parts = match.group("stem").split("_")
+    if len(parts) < 2 or not parts[0]:
+        raise ValueError(
+            f"{name}: result file name must be METHOD_DATASET-SPLIT[-TYPE][_ID].csv "
+            "(method without '_')"
+        )
+    ds_parts = parts[1].split("-")
+    if len(ds_parts) < 2 or not ds_parts[0] or not ds_parts[1]:
+        raise ValueError(f"{name}: second '_' field must be DATASET-SPLIT[-TYPE]; got {parts[1]!r}")
+    return ResultFileName(
+        method=parts[0],
+        dataset=ds_parts[0],
+        split=ds_parts[1],
+        split_type=ds_parts[2] if len(ds_parts) > 2 else None,
+        optional_id="_".join(parts[2:]) if len(parts) > 2 else None,
+    )
+
+
+def _parse_numbers(text: str, count: int) -> NDArray[np.float64] | None:
+    tokens = text.split()
+    if len(tokens) != count:
+        return None
+    try:
+        values = np.array([float(tok) for tok in tokens], dtype=np.float64)
+    except ValueError:
+        return None
+    return values
+
+
+def _parse_row(
+    path: str, line_no: int, line: str
+) -> tuple[PoseEstimate | None, list[Problem]]:
+    """Parse one data line; returns the estimate (None if broken) and the problems found."""
+    problems: list[Problem] = []
+    elems = line.split(",")
+    if len(elems) != 7:
+        message = f"expected 7 comma-separated fields, got {len(elems)}"
+        problems.append(Problem(path, line_no, "line", line[:80], message))
+        return None, problems
+    ids: list[int] = []
+    for name, text in zip(("scene_id", "im_id", "obj_id"), elems[:3]):
+        try:
+            value = int(text)
+            if value < 0:
+                raise ValueError
+            ids.append(value)
+        except ValueError:
+            problems.append(Problem(path, line_no, name, text, "expected a non-negative integer"))
+    try:
+        score = float(elems[3])
+        if not np.isfinite(score):
+            raise ValueError
+    except ValueError:
+        problems.append(Problem(path, line_no, "score", elems[3], "expected a finite number"))
+        score = float("nan")
+    R = _parse_numbers(elems[4], 9)
+    if R is None or not np.all(np.isfinite(R)):
+        problems.append(Problem(path, line_no, "R", elems[4], "expected 9 finite space-separated numbers"))
+    t = _parse_numbers(elems[5], 3)
+    if t is None or not np.all(np.isfinite(t)):
+        problems.append(Problem(path, line_no, "t", elems[5], "expected 3 finite space-separated numbers (mm)"))
+    try:
+        time_s = float(elems[6])
+        if np.isnan(time_s):
+            raise ValueError
+    except ValueError:
+        problems.append(Problem(path, line_no, "time", elems[6].strip(), "expected a number (seconds, -1 = unknown)"))
+        time_s = float("nan")
+    if problems:
+        return None, problems
+    assert R is not None and t is not None
+    est = PoseEstimate(ids[0], ids[1], ids[2], score, R.reshape(3, 3), t, time_s)
+    return est, problems
+
+
+def _read_lines(path: Path) -> list[str]:
+    text = path.read_text(encoding="utf-8")
+    # splitlines on "\n" only, like iterating a file; a final newline does not create an empty line.
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    return [line.rstrip("\r") for line in lines]
+
+
+def _scan(path: Path) -> tuple[list[PoseEstimate], list[Problem]]:
+    spath = str(path)
+    lines = _read_lines(path)
+    problems: list[Problem] = []
+    estimates: list[PoseEstimate] = []
+    start = 0
+    if lines and BOP19_HEADER in lines[0]:
+        if lines[0].lstrip(_BOM) != BOP19_HEADER:
+            problems.append(Problem(spath, 1, "header", lines[0], f"header must be exactly {BOP19_HEADER!r}"))
+        start = 1
+    else:
+        problems.append(
+            Problem(spath, 1, "header", lines[0] if lines else "", f"line 1 must be the header {BOP19_HEADER!r}")
+        )
+    for index in range(start, len(lines)):
+        est, row_problems = _parse_row(spath, index + 1, lines[index])
+        problems.extend(row_problems)
+        if est is not None:
+            estimates.append(est)
+    return estimates, problems
+
+
+def load_bop19_csv(path: str | os.PathLike[str]) -> list[PoseEstimate]:
+    """Load a BOP19 results CSV (tolerates a missing final newline and a UTF-8 BOM).
+
+    Raises ValueError naming the file, line number, field and offending value on the first
+    malformed line (blank lines included, as in bop_toolkit).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"results file not found: {path}")
+    estimates, problems = _scan(path)
+    if problems:
+        raise ValueError(str(problems[0]))
+    return estimates
+
+
+def _format_row(est: PoseEstimate) -> str:
+    R = " ".join(str(float(v)) for v in np.asarray(est.R, dtype=np.float64).reshape(9))
+    t = " ".join(str(float(v)) for v in np.asarray(est.t_mm, dtype=np.float64).reshape(3))
+    time_s = -1.0 if est.time_s is None else float(est.time_s)
+    return f"{int(est.scene_id)},{int(est.im_id)},{int(est.obj_id)},{float(est.score)},{R},{t},{time_s}"
+
+
+def save_bop19_csv_atomic(path: str | os.PathLike[str], estimates: Iterable[PoseEstimate]) -> Path:
+    """Write estimates as a BOP19 CSV (header + one line per estimate, ``str(float)`` values,
+    lines joined by "\\n" like bop_toolkit ``save_bop_results``) through a temp file + rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lines = [BOP19_HEADER] + [_format_row(est) for est in estimates]
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+            handle.write("\n".join(lines))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def check_consistent_timings(estimates: Sequence[PoseEstimate]) -> list[tuple[int, int, float, float]]:
+    """Images whose estimates disagree on ``time_s`` by more than 1 ms.
+
+    Returns (scene_id, im_id, min_time_s, max_time_s) per offending image (empty = consistent).
+    """
+    if not estimates:
+        return []
+    keys = np.array([(e.scene_id, e.im_id) for e in estimates], dtype=np.int64)
+    times = np.array([e.time_s for e in estimates], dtype=np.float64)
+    uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    t_min = np.full(len(uniq), np.inf)
+    t_max = np.full(len(uniq), -np.inf)
+    np.minimum.at(t_min, inverse, times)
+    np.maximum.at(t_max, inverse, times)
+    bad = np.flatnonzero(t_max - t_min > TIME_TOLERANCE_S)
+    return [(int(uniq[i, 0]), int(uniq[i, 1]), float(t_min[i]), float(t_max[i])) for i in bad]
+
+
+def estimates_to_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int], float] | None:
+    """Per-image time {(scene_id, im_id): time_s}, or None when times are unavailable (any
+    estimate with time < 0), as bop_toolkit sets ``times_available = False``.
+
+    Raises ValueError when the times of one image differ by more than 1 ms.
+    """
+    bad = check_consistent_timings(estimates)
+    if bad:
+        scene_id, im_id, _, _ = bad[0]
+        raise ValueError(
+            f"The running time for scene {scene_id} and image {im_id} is not the same for all estimates."
+        )
+    if not estimates or any(e.time_s < 0 for e in estimates):
+        return None
+    return {(e.scene_id, e.im_id): float(e.time_s) for e in estimates}
+
+
+def validate_bop19_csv(path: str | os.PathLike[str], check_name: bool = True) -> list[Problem]:
+    """Every problem of a BOP19 submission file (empty list = OK).
+
+    Checks: the file name convention (when ``check_name``), the exact header on line 1, 7 fields per
+    line, integer ids, a finite score, 9 + 3 finite numbers, a numeric time, a non-empty result and
+    one time per image within 1 ms.
+    """
+    path = Path(path)
+    spath = str(path)
+    if not path.is_file():
+        return [Problem(spath, None, "file", spath, "file not found")]
+    problems: list[Problem] = []
+    if check_name:
+        try:
+            parse_result_filename(path)
+        except ValueError as error:
+            problems.append(Problem(spath, None, "file name", path.name, str(error)))
+        if not path.name.endswith(".csv"):
+            problems.append(Problem(spath, None, "file name", path.name, "a BOP19 pose submission must be a .csv"))
+    try:
+        estimates, row_problems = _scan(path)
+    except UnicodeDecodeError as error:
+        return problems + [Problem(spath, None, "encoding", str(error)[:60], "file must be UTF-8 text")]
+    problems.extend(row_problems)
+    if not estimates and not row_problems:
+        problems.append(Problem(spath, None, "content", "", "the result file holds no estimates"))
+    for scene_id, im_id, t_min, t_max in check_consistent_timings(estimates):
+        problems.append(
+            Problem(
+                spath,
+                None,
+                "time",
+                f"{t_min}..{t_max}",
+                f"scene {scene_id} image {im_id}: all estimates of an image must have the same time within 1 ms",
+            )
+        )
+    return problems
+
+
+@dataclass
+class _MergeState:
+    estimates: list[PoseEstimate] = field(default_factory=list)
+    image_time: dict[tuple[int, int], float] = field(default_factory=dict)
+    unknown: set[tuple[int, int]] = field(default_factory=set)
+
+
+def _file_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int], float]:
+    """Time of each image within one file: the shared time if the rows agree within 1 ms (a BOP-
+    consistent file), else the sum of row times (HiPose writes seconds per detection, §10.2)."""
+    groups: dict[tuple[int, int], list[float]] = {}
+    for est in estimates:
+        groups.setdefault((est.scene_id, est.im_id), []).append(float(est.time_s))
+    out: dict[tuple[int, int], float] = {}
+    for key, times in groups.items():
+        arr = np.asarray(times)
+        if np.any(arr < 0):
+            out[key] = -1.0
+        elif arr.max() - arr.min() <= TIME_TOLERANCE_S:
+            out[key] = float(arr.max())
+        else:
+            out[key] = float(arr.sum())
+    return out
+
+
+def merge_bop19_csvs(
+    paths: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], time_policy: str = "sum"
+) -> Path:
+    """Merge per-object (or per-chunk) BOP19 CSVs into one submission with consistent times.
+
+    time_policy: "sum" (default; per image, the sum over files of each file's image time — each
+    per-object run processed the image on its own), "max" (the largest), or "keep" (times must
+    already agree; raises ValueError otherwise). An image with an unknown time (< 0) in any file gets
+    -1 everywhere. Rows with score == -1 (HiPose's failed estimates) are dropped.
+    """
+    if time_policy not in ("sum", "max", "keep"):
+        raise ValueError(f"merge_bop19_csvs: time_policy must be 'sum', 'max' or 'keep'; got {time_policy!r}")
+    if not paths:
+        raise ValueError("merge_bop19_csvs: no input files")
+    state = _MergeState()
+    for path in paths:
+        estimates = [e for e in load_bop19_csv(path) if e.score != -1]
+        state.estimates.extend(estimates)
+        for key, time_s in _file_image_times(estimates).items():
+            if time_s < 0:
+                state.unknown.add(key)
+            elif key not in state.image_time:
+                state.image_time[key] = time_s
+            elif time_policy == "sum":
+                state.image_time[key] += time_s
+            else:
+                state.image_time[key] = max(state.image_time[key], time_s)
+    if time_policy == "keep":
+        bad = check_consistent_timings(state.estimates)
+        if bad:
+            scene_id, im_id, t_min, t_max = bad[0]
+            raise ValueError(
+                f"merge_bop19_csvs: scene {scene_id} image {im_id} has times {t_min}..{t_max} s across files "
+                "(use time_policy='sum' or 'max')"
+            )
+    else:
+        for est in state.estimates:
+            key = (est.scene_id, est.im_id)
+            est.time_s = -1.0 if key in state.unknown else state.image_time[key]
+    return save_bop19_csv_atomic(out, state.estimates)

@@ -1,0 +1,55 @@
+"""Pose solvers on per-point network outputs: HiPose hierarchical pruning (exact reference and
+variants), Kabsch and RANSAC baselines, ICP post-step, a correspondence simulator and a comparison
+table. Layer 4: imports geometry, encoding (tables) and, for dataset studies, data."""
+
+from hipose_bop.solvers.baselines import (
+    IcpConfig,
+    RansacConfig,
+    ransac_grid,
+    refine_icp,
+    solve_kabsch,
+    solve_ransac,
+)
+from hipose_bop.solvers.hierarchical import (
+    HierarchicalConfig,
+    kabsch_reference,
+    solve_hierarchical_arrays,
+    solve_reference,
+)
+from hipose_bop.solvers.prediction import Prediction, PredictionFileError, load_predictions, save_predictions
+from hipose_bop.solvers.result import LevelStats, SolverResult
+from hipose_bop.solvers.variants import (
+    VARIANT_PRESETS,
+    SolverObject,
+    SolverVariant,
+    expand_variant_names,
+    get_variant,
+    solve,
+    solve_hierarchical,
+)
+
+__all__ = [
+    "HierarchicalConfig",
+    "IcpConfig",
+    "LevelStats",
+    "Prediction",
+    "PredictionFileError",
+    "RansacConfig",
+    "SolverObject",
+    "SolverResult",
+    "SolverVariant",
+    "VARIANT_PRESETS",
+    "expand_variant_names",
+    "get_variant",
+    "kabsch_reference",
+    "load_predictions",
+    "ransac_grid",
+    "refine_icp",
+    "save_predictions",
+    "solve",
+    "solve_hierarchical",
+    "solve_hierarchical_arrays",
+    "solve_kabsch",
+    "solve_ransac",
+    "solve_reference",
+]

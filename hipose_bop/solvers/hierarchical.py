@@ -1,0 +1,316 @@
+"""HiPose hierarchical correspondence pruning (paper §3.2-3.4; original code: hipose.md §4.3).
+
+One vectorised implementation serves the exact reference (``solve_reference``, the configuration
+``HierarchicalConfig()`` with ``cumulative=False``) and every ablation variant. Parity notes, all
+deliberate (hipose.md §4.5 / §17.6):
+
+* each level's percentile split runs over **all** foreground points and the next level's Kabsch uses
+  only that level's keep (non-cumulative); the pruning accumulates only in the final intersection;
+* bit ``initial_bit`` is always trusted; bits below it are never checked;
+* a point's prefix gets one bit finer per level starting from its own trust depth;
+* points whose trust depth exceeds ``initial_bit + i`` are exempt from pruning at level i;
+* the Kabsch here is the original ``best_fit_transform`` (reflection fixed by negating the last row
+  of Vt), not ``geometry.kabsch``, because the two can differ in the last bits.
+
+Distances are written component by component (no BLAS matmul) so that their rounding does not
+depend on the batch layout: the slow loop implementation in the tests must agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from hipose_bop.encoding.tables import RegionTables, build_region_tables
+from hipose_bop.solvers.result import (
+    N_BITS,
+    LevelStats,
+    SolverResult,
+    failure_result,
+    validate_network_arrays,
+)
+
+__all__ = [
+    "HierarchicalConfig",
+    "kabsch_reference",
+    "hard_codes_from_probs",
+    "trust_depth_from_probs",
+    "solve_hierarchical_arrays",
+    "solve_reference",
+    "gt_inliers_from_codes",
+]
+
+_MIN_POINTS = 4  # the original fails for <= 4 points
+_RANK_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class HierarchicalConfig:
+    """Settings of the hierarchical solver; the defaults are the paper's A2 = the original code.
+
+    Attributes:
+        initial_bit: region_bit n in [0, 16]; level 0 uses prefixes of k_p + 1 >= n + 1 bits.
+            16 means "directly use the 16th bit": no pruning, one Kabsch on all 16-bit points.
+        percentile: inlier threshold percentile over all foreground distances (50 = median).
+        use_mean: use the mean distance instead of the percentile (ablation C0).
+        trust_band: a bit is uncertain iff 0.5 - band < p < 0.5 + band (B0-B2: 0.08, 0.06, 0.04).
+        mask_threshold: foreground iff mask_prob > this.
+        cumulative: improvement (not in the original): each level's Kabsch uses only the points
+            never marked as outliers so far (paper Eq. 3 read cumulatively) instead of the last keep.
+        gt_tolerance_mm: a correspondence is true when within this distance of GT (paper Tab. 2).
+    """
+
+    initial_bit: int = 10
+    percentile: float = 50.0
+    use_mean: bool = False
+    trust_band: float = 0.02
+    mask_threshold: float = 0.5
+    cumulative: bool = False
+    gt_tolerance_mm: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.initial_bit <= N_BITS:
+            raise ValueError(f"HierarchicalConfig.initial_bit must be in [0, 16]; got {self.initial_bit}")
+        if not 0.0 <= self.percentile <= 100.0:
+            raise ValueError(f"HierarchicalConfig.percentile must be in [0, 100]; got {self.percentile}")
+        if not 0.0 <= self.trust_band <= 0.5:
+            raise ValueError(f"HierarchicalConfig.trust_band must be in [0, 0.5]; got {self.trust_band}")
+
+
+def kabsch_reference(
+    A: NDArray[np.float64], B: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The original ``best_fit_transform``: R (3, 3), t (3,), singular values (3,) with B ≈ R A + t.
+
+    A, B: (M, 3) float64, M >= 1. Reflections are fixed by negating the last row of Vt (as in the
+    original), which differs from ``geometry.kabsch``'s diag(1, 1, det) only in rounding.
+    """
+    centroid_a = np.mean(A, axis=0)
+    centroid_b = np.mean(B, axis=0)
+    AA = A - centroid_a
+    BB = B - centroid_b
+    H = np.dot(AA.T, BB)
+    U, S, Vt = np.linalg.svd(H)
+    R = np.dot(Vt.T, U.T)
+    if np.linalg.det(R) < 0:
+        Vt[2, :] *= -1
+        R = np.dot(Vt.T, U.T)
+    t = centroid_b - np.dot(R, centroid_a)
+    return R, t, S
+
+
+def hard_codes_from_probs(code_prob: NDArray[np.floating], bit_threshold: float = 0.5) -> NDArray[np.int64]:
+    """Integer codes (N,) from bit probabilities (N, 16), bit 0 = MSB, bit set iff p > threshold."""
+    weights = np.int64(1) << np.arange(N_BITS - 1, -1, -1, dtype=np.int64)
+    return (code_prob > bit_threshold).astype(np.int64) @ weights
+
+
+def trust_depth_from_probs(code_prob: NDArray[np.floating], initial_bit: int, trust_band: float) -> NDArray[np.int64]:
+    """Trust depth k_p (N,) in [n, 15]: the last index of the first confident run from bit n
+    (k_p = n when bit n itself is uncertain; bits < n are never checked; hipose.md §4.3)."""
+    n = initial_bit
+    tail = code_prob[:, n:]
+    # Comparisons against Python floats run in the array's dtype (float32 stays float32), as in the original.
+    uncertain = (tail > 0.5 - trust_band) & (tail < 0.5 + trust_band)
+    first = np.where(uncertain.any(axis=1), uncertain.argmax(axis=1), N_BITS - n)
+    return n + np.maximum(first - 1, 0)
+
+
+def gt_inliers_from_codes(
+    X_mm: NDArray[np.float64],
+    codes: NDArray[np.int64],
+    code_points_mm: NDArray[np.float64],
+    R_gt: ArrayLike,
+    t_gt_mm: ArrayLike,
+    tolerance_mm: float = 10.0,
+) -> NDArray[np.bool_]:
+    """(N,) bool: the 16-bit code point under the GT pose lies within tolerance of the observed point."""
+    R_gt = np.asarray(R_gt, dtype=np.float64)
+    t_gt = np.asarray(t_gt_mm, dtype=np.float64).reshape(3)
+    model = code_points_mm[codes]
+    err = np.linalg.norm(model @ R_gt.T + t_gt - X_mm, axis=1)
+    return np.nan_to_num(err, nan=np.inf) < tolerance_mm
+
+
+def _region_min_distance(
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    X: NDArray[np.float64],
+    lengths: NDArray[np.int64],
+    prefixes: NDArray[np.int64],
+    tables: RegionTables,
+) -> NDArray[np.float64]:
+    """min over the members q of each point's region of ||R q + t - X_p|| (N,), in mm.
+
+    Points are grouped by prefix length so each group gathers a dense (P, 2^(16-len), 3) block;
+    the original pads every region to 2^(15-n) rows by repeating row 0, which leaves the min unchanged.
+    """
+    d = np.empty(X.shape[0])
+    for length in np.unique(lengths):
+        sel = np.flatnonzero(lengths == length)
+        G = tables.members_at(int(length))[prefixes[sel]]
+        gx, gy, gz = G[..., 0], G[..., 1], G[..., 2]
+        Xs = X[sel]
+        dx = R[0, 0] * gx + R[0, 1] * gy + R[0, 2] * gz + t[0] - Xs[:, 0:1]
+        dy = R[1, 0] * gx + R[1, 1] * gy + R[1, 2] * gz + t[1] - Xs[:, 1:2]
+        dz = R[2, 0] * gx + R[2, 1] * gy + R[2, 2] * gz + t[2] - Xs[:, 2:3]
+        d[sel] = np.sqrt(dx * dx + dy * dy + dz * dz).min(axis=1)
+    return d
+
+
+def _is_degenerate(S: NDArray[np.float64]) -> bool:
+    # Collinear (or coincident) correspondences: the rotation about the line is undetermined.
+    return not (S[0] > 0 and S[1] > _RANK_TOL * S[0])
+
+
+def solve_hierarchical_arrays(
+    xyz_m: ArrayLike,
+    mask_prob: ArrayLike,
+    code_prob: ArrayLike,
+    tables: RegionTables,
+    config: HierarchicalConfig = HierarchicalConfig(),
+    R_gt: ArrayLike | None = None,
+    t_gt_mm: ArrayLike | None = None,
+) -> SolverResult:
+    """Hierarchical pruning on raw network outputs.
+
+    Args:
+        xyz_m: (N, 3) observed points, camera frame, metres.
+        mask_prob: (N,) foreground probability.
+        code_prob: (N, 16) bit probabilities, bit 0 = MSB.
+        tables: region tables of the object's 16-bit encoding.
+        config: solver settings.
+        R_gt, t_gt_mm: optional GT pose for the per-level precision diagnostics.
+
+    Returns:
+        SolverResult with the pose (mm), the final inlier mask over the N inputs and ``levels``.
+    """
+    start = time.perf_counter()
+    xyz, mask, code = validate_network_arrays(xyz_m, mask_prob, code_prob, "solve_hierarchical")
+    if tables.n_bits != N_BITS:
+        raise ValueError(f"solve_hierarchical: tables must be 16-bit; got n_bits={tables.n_bits}")
+    n_input = xyz.shape[0]
+    fg_idx = np.flatnonzero(mask > config.mask_threshold)
+    if fg_idx.size <= _MIN_POINTS:
+        return failure_result(n_input, "too few foreground points", n_foreground=int(fg_idx.size))
+    X = 1000.0 * xyz[fg_idx].astype(np.float64)
+    pc = code[fg_idx]
+    codes = hard_codes_from_probs(pc)
+    valid = ~np.isnan(tables.code_points_mm[codes, 0])
+    X, pc, codes, fg_idx = X[valid], pc[valid], codes[valid], fg_idx[valid]
+    n_valid = int(codes.size)
+    if n_valid <= _MIN_POINTS:
+        return failure_result(n_input, "too few points with a defined code", n_foreground=n_valid)
+
+    gt_ok = None
+    if R_gt is not None and t_gt_mm is not None:
+        gt_ok = gt_inliers_from_codes(X, codes, tables.code_points_mm, R_gt, t_gt_mm, config.gt_tolerance_mm)
+
+    n = config.initial_bit
+    n_levels = N_BITS + 1 - n
+    if n == N_BITS:
+        n_levels = 0  # "directly use the 16th bit": one Kabsch on every point-to-point correspondence
+    k = trust_depth_from_probs(pc, min(n, N_BITS - 1), config.trust_band)
+
+    keep = np.ones(n_valid, dtype=bool)
+    survivors = np.ones(n_valid, dtype=bool)
+    stats = {key: np.zeros(n_levels, dtype=np.int64) for key in ("prefix_bits", "n_fit", "n_kept", "n_survivors")}
+    thresholds = np.zeros(n_levels)
+    precision = np.full(n_levels, np.nan)
+    R = np.eye(3)
+    t = np.zeros(3)
+    S = np.zeros(3)
+    fit = keep
+    for i in range(n_levels):
+        lengths = np.minimum(k + 1 + i, N_BITS)
+        prefixes = codes >> (N_BITS - lengths)
+        centers = tables.centers_mm[(np.int64(1) << lengths) + prefixes]
+        fit = survivors if (config.cumulative and i > 0) else keep
+        if not fit.any():
+            return failure_result(n_input, f"every point pruned before level {i}", n_foreground=n_valid)
+        R, t, S = kabsch_reference(centers[fit], X[fit])
+        d = _region_min_distance(R, t, X, lengths, prefixes, tables)
+        threshold = np.mean(d) if config.use_mean else np.percentile(d, config.percentile)
+        keep = d < threshold
+        flags = keep | (k > n + i) if n + i < N_BITS else keep
+        survivors = survivors & flags
+        stats["prefix_bits"][i] = lengths.min()
+        stats["n_fit"][i] = fit.sum()
+        stats["n_kept"][i] = keep.sum()
+        stats["n_survivors"][i] = survivors.sum()
+        thresholds[i] = threshold
+        if gt_ok is not None:
+            precision[i] = gt_ok[fit].mean()
+
+    final = survivors
+    if final.sum() > _MIN_POINTS:
+        # After the last level every prefix has 16 bits: the centres are the code points themselves.
+        R, t, S = kabsch_reference(tables.code_points_mm[codes[final]], X[final])
+        used = final
+    else:
+        used = fit  # the original keeps the last level's pose
+    if not np.isfinite(t).all() or not np.isfinite(R).all():
+        return failure_result(n_input, "non-finite pose", n_foreground=n_valid)
+    if _is_degenerate(S):
+        return failure_result(n_input, "degenerate (collinear) correspondences", n_foreground=n_valid)
+    inlier_mask = np.zeros(n_input, dtype=bool)
+    inlier_mask[fg_idx[used]] = True
+    diagnostics: dict[str, float | int | str] = {
+        "n_foreground": int(valid.size),
+        "n_valid": n_valid,
+        "n_final": int(used.sum()),
+        "final_is_intersection": int(final.sum() > _MIN_POINTS),
+        "time_s": time.perf_counter() - start,
+    }
+    if gt_ok is not None:
+        diagnostics["precision_input"] = float(gt_ok.mean())
+        diagnostics["precision_final"] = float(gt_ok[used].mean())
+    levels = LevelStats(
+        prefix_bits=stats["prefix_bits"],
+        n_fit=stats["n_fit"],
+        n_kept=stats["n_kept"],
+        n_survivors=stats["n_survivors"],
+        threshold_mm=thresholds,
+        precision_fit=precision,
+    )
+    return SolverResult(R=R, t_mm=t, success=True, inlier_mask=inlier_mask, diagnostics=diagnostics, levels=levels)
+
+
+def solve_reference(
+    xyz_m: ArrayLike,
+    mask_prob: ArrayLike,
+    code_prob: ArrayLike,
+    code_points_mm: ArrayLike,
+    region_bit: int = 10,
+    percentile: float = 50.0,
+    use_mean: bool = False,
+    trust_band: float = 0.02,
+    tables: RegionTables | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
+    """The original HiPose solver (``..._hierarchy_v7``, hipose.md §4.3), exactly.
+
+    Args:
+        xyz_m: (N, 3) observed points in metres; mask_prob: (N,); code_prob: (N, 16), bit 0 = MSB.
+        code_points_mm: (65536, 3) code-to-model-point table, NaN rows for empty codes.
+        region_bit: n in [0, 15] as the original CLI allows.
+        tables: pass prebuilt tables of ``code_points_mm`` to skip rebuilding them on every call.
+
+    Returns:
+        R (3, 3), t_mm (3,), success. On failure R = I and t = 0 (the original returns NaN there).
+        Deviation in the success flag only: a degenerate (collinear) final fit also reports failure.
+    """
+    if not 0 <= region_bit <= N_BITS - 1:
+        raise ValueError(f"solve_reference: region_bit must be in [0, 15] like the original; got {region_bit}")
+    if tables is None:
+        tables = build_region_tables(code_points_mm)
+    config = HierarchicalConfig(
+        initial_bit=region_bit, percentile=percentile, use_mean=use_mean, trust_band=trust_band
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        result = solve_hierarchical_arrays(xyz_m, mask_prob, code_prob, tables, replace(config, cumulative=False))
+    return result.R, result.t_mm, result.success

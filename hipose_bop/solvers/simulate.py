@@ -1,0 +1,377 @@
+"""Correspondence simulator: plausible network outputs from a GT pose, for studies and tests.
+
+Error model (every draw comes from one ``numpy.random.Generator`` seeded by the caller):
+
+1. Depth dropout: each observed point is removed with probability ``dropout_rate``; then up to
+   ``n_points`` points are sampled without replacement (the network samples 2730 crop pixels).
+2. GT code of an object point = the code of the model vertex nearest to the inverse-transformed
+   (noise-free) observed point. Background points have no GT code.
+3. Depth noise: each point moves along its camera ray by N(0, ``depth_noise_mm``).
+4. Mask: object points are predicted foreground except with probability ``mask_fn_rate``;
+   background points are predicted foreground with probability ``mask_fp_rate`` (false positives).
+   Foreground probability = 0.5 + 0.5 u, background = 0.5 - 0.5 u, u ~ Beta(``mask_conf_ab``).
+5. Codes of object points: bit j (0 = MSB) flips with probability
+   ``flip_max / (1 + exp(-(j - flip_mid) / flip_scale))`` (logistic, rising with depth); with
+   probability ``gross_outlier_rate`` the whole code is replaced by the code of a random vertex.
+   False positives get the code of a random vertex too. Spatially coherent errors (a network
+   mistaking one part for another): the object points are grouped into cubes of ``patch_size_mm``
+   (model frame); each cube, with probability ``patch_error_rate``, shifts all its points by one
+   random vector of length ``patch_shift_mm`` before the nearest-vertex code lookup.
+6. Bit confidence c = max(p, 1 - p) = 0.5 + 0.5 u with u ~ Beta(``correct_conf_ab``) for a bit that
+   matches the GT code and u ~ Beta(``flipped_conf_ab``) for a flipped bit; gross outliers and false
+   positives are confidently wrong (correct-bit distribution). p = c for a predicted 1, 1 - c for a 0.
+
+Preset ``paper_lmo`` is calibrated (``calibrate_error_scale``) so that on the real LM-O can frame
+(tests/data/lmo_real_frame, scene 2 image 3) 66.1 % of the foreground correspondences with a defined
+code lie within 10 mm of GT before pruning: the paper's Tab. 2 first-iteration precision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+from hipose_bop.solvers.prediction import Prediction
+from hipose_bop.solvers.result import N_BITS
+
+__all__ = [
+    "SimulationConfig",
+    "SimulationObject",
+    "SimulatedPrediction",
+    "PRESETS",
+    "get_preset",
+    "simulation_object_from_arrays",
+    "codes_to_bits",
+    "simulate_prediction",
+    "input_precision",
+    "calibrate_error_scale",
+    "depth_to_box_points",
+    "points_to_object_mask",
+    "model_to_box_xywh",
+]
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Parameters of the error model (see the module docstring); ``error_scale`` multiplies
+    ``flip_max``, ``gross_outlier_rate``, ``mask_fp_rate`` and ``patch_error_rate`` (the calibration knob)."""
+
+    name: str = "custom"
+    n_points: int = 2730
+    dropout_rate: float = 0.0
+    depth_noise_mm: float = 0.0
+    mask_fn_rate: float = 0.0
+    mask_fp_rate: float = 0.0
+    mask_conf_ab: tuple[float, float] = (4.0, 1.0)
+    flip_max: float = 0.0
+    flip_mid: float = 11.0
+    flip_scale: float = 1.5
+    gross_outlier_rate: float = 0.0
+    correct_conf_ab: tuple[float, float] = (5.0, 1.0)
+    flipped_conf_ab: tuple[float, float] = (1.0, 3.0)
+    patch_error_rate: float = 0.0
+    patch_size_mm: float = 20.0
+    patch_shift_mm: float = 25.0
+    error_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        rates = ("dropout_rate", "mask_fn_rate", "mask_fp_rate", "flip_max", "gross_outlier_rate", "patch_error_rate")
+        for name in rates:
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"SimulationConfig.{name} must be in [0, 1]; got {value}")
+        if self.n_points < 1 or self.depth_noise_mm < 0 or self.flip_scale <= 0 or self.error_scale < 0:
+            raise ValueError("SimulationConfig: n_points >= 1, depth_noise_mm >= 0, flip_scale > 0, error_scale >= 0")
+
+    def flip_probability(self) -> NDArray[np.float64]:
+        """(16,) per-bit flip probability after ``error_scale``."""
+        j = np.arange(N_BITS)
+        p = self.flip_max / (1.0 + np.exp(-(j - self.flip_mid) / self.flip_scale))
+        return np.clip(p * self.error_scale, 0.0, 1.0)
+
+
+# ``paper_lmo``: error_scale found by calibrate_error_scale on the real LM-O can frame (seeds 0-7,
+# encoding hipose_bop.encoding.mesh_to_encoding(seed=0)); see tests/solvers/test_simulate.py.
+PAPER_LMO_ERROR_SCALE = 0.71
+
+PRESETS: dict[str, SimulationConfig] = {
+    "clean": SimulationConfig(name="clean", correct_conf_ab=(50.0, 1.0)),
+    "mild": SimulationConfig(
+        name="mild", depth_noise_mm=1.0, mask_fn_rate=0.05, mask_fp_rate=0.02, flip_max=0.2,
+        flip_mid=12.0, gross_outlier_rate=0.05,
+    ),
+    "paper_lmo": SimulationConfig(
+        name="paper_lmo", mask_fn_rate=0.05, mask_fp_rate=0.05, flip_max=0.5, flip_mid=11.0, flip_scale=1.5,
+        gross_outlier_rate=0.05, patch_error_rate=0.3, patch_size_mm=20.0, patch_shift_mm=25.0,
+        error_scale=PAPER_LMO_ERROR_SCALE,
+    ),
+    "heavy": SimulationConfig(
+        name="heavy", depth_noise_mm=2.0, dropout_rate=0.2, mask_fn_rate=0.1, mask_fp_rate=0.15,
+        flip_max=0.5, flip_mid=10.0, gross_outlier_rate=0.4,
+    ),
+}
+
+
+def get_preset(name: str) -> SimulationConfig:
+    """A shipped preset by name: clean, mild, paper_lmo, heavy."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown simulation preset {name!r}; expected one of {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+@dataclass(frozen=True)
+class SimulationObject:
+    """An object's encoding for the simulator: vertices (V, 3) mm, their codes (V,), the (2^16, 3)
+    code-point table and a KD-tree over the vertices (built once)."""
+
+    vertices_mm: NDArray[np.float64]
+    vertex_codes: NDArray[np.int64]
+    code_points_mm: NDArray[np.float64]
+    tree: cKDTree = field(repr=False)
+
+
+def simulation_object_from_arrays(
+    vertices_mm: ArrayLike, vertex_codes: ArrayLike, code_points_mm: ArrayLike
+) -> SimulationObject:
+    """Validate the encoding arrays and build the vertex KD-tree."""
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    c = np.asarray(vertex_codes, dtype=np.int64)
+    cp = np.asarray(code_points_mm, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 1:
+        raise ValueError(f"simulation object: vertices_mm must be (V, 3); got {v.shape}")
+    if c.shape != (v.shape[0],) or c.min() < 0 or c.max() >= 1 << N_BITS:
+        raise ValueError(f"simulation object: vertex_codes must be ({v.shape[0]},) in [0, 65536); got {c.shape}")
+    if cp.shape != (1 << N_BITS, 3):
+        raise ValueError(f"simulation object: code_points_mm must be (65536, 3); got {cp.shape}")
+    return SimulationObject(v, c, cp, cKDTree(v))
+
+
+def codes_to_bits(codes: ArrayLike) -> NDArray[np.bool_]:
+    """(N,) integer codes -> (N, 16) bits, bit 0 = MSB."""
+    codes = np.asarray(codes, dtype=np.int64)
+    return ((codes[:, None] >> np.arange(N_BITS - 1, -1, -1)) & 1).astype(bool)
+
+
+@dataclass(frozen=True)
+class SimulatedPrediction:
+    """A simulated ``Prediction`` plus the truth behind it.
+
+    gt_codes (N,) int64 (-1 for background), is_object (N,) bool, outlier (N,) bool (gross outlier,
+    false positive or shifted patch).
+    """
+
+    prediction: Prediction
+    gt_codes: NDArray[np.int64]
+    is_object: NDArray[np.bool_]
+    outlier: NDArray[np.bool_]
+
+
+def _confidence(rng: np.random.Generator, ab: tuple[float, float], shape: tuple[int, ...]) -> NDArray[np.float64]:
+    # Keep p strictly inside (0, 1) so downstream logs stay finite.
+    return np.clip(0.5 + 0.5 * rng.beta(ab[0], ab[1], size=shape), 0.5, 1.0 - 1e-6)
+
+
+def simulate_prediction(
+    points_mm: ArrayLike,
+    is_object: ArrayLike,
+    R_gt: ArrayLike,
+    t_gt_mm: ArrayLike,
+    obj: SimulationObject,
+    config: SimulationConfig,
+    seed: int | np.random.Generator,
+    obj_id: int = -1,
+    scene_id: int = -1,
+    im_id: int = -1,
+) -> SimulatedPrediction:
+    """Simulate the network output for one instance.
+
+    Args:
+        points_mm: (N, 3) observed camera-frame points (back-projected crop depth, or model points
+            transformed by the GT pose), mm.
+        is_object: (N,) bool, True for points on the object's visible surface (others = background).
+        R_gt, t_gt_mm: GT pose (3, 3), (3,) mm.
+        obj: the object's encoding (``simulation_object_from_arrays``).
+        config: error model; seed: the only source of randomness.
+    """
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    pts = np.asarray(points_mm, dtype=np.float64)
+    on_obj = np.asarray(is_object, dtype=bool)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"simulate_prediction: points_mm must be (N, 3); got {pts.shape}")
+    if on_obj.shape != (pts.shape[0],):
+        raise ValueError(f"simulate_prediction: is_object must be ({pts.shape[0]},); got {on_obj.shape}")
+    R = np.asarray(R_gt, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t_gt_mm, dtype=np.float64).reshape(3)
+
+    kept = np.flatnonzero(rng.random(pts.shape[0]) >= config.dropout_rate)
+    if kept.size > config.n_points:
+        kept = np.sort(rng.choice(kept, config.n_points, replace=False))
+    pts, on_obj = pts[kept], on_obj[kept]
+    n = pts.shape[0]
+    if n == 0:
+        raise ValueError("simulate_prediction: no observed point left after dropout")
+
+    gt_codes = np.full(n, -1, dtype=np.int64)
+    model_pts = (pts[on_obj] - t) @ R  # inverse transform: R^T (x - t)
+    _, nearest = obj.tree.query(model_pts)
+    gt_codes[on_obj] = obj.vertex_codes[nearest]
+    scale = config.error_scale
+    patch_codes = gt_codes.copy()
+    patch_hit = np.zeros(n, dtype=bool)
+    if config.patch_error_rate > 0 and model_pts.shape[0] > 0:
+        cells = np.floor(model_pts / config.patch_size_mm).astype(np.int64)
+        _, cell_id = np.unique(cells, axis=0, return_inverse=True)
+        cell_id = cell_id.reshape(-1)
+        n_cells = int(cell_id.max()) + 1
+        bad_cell = rng.random(n_cells) < min(config.patch_error_rate * scale, 1.0)
+        direction = rng.normal(size=(n_cells, 3))
+        shift = config.patch_shift_mm * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+        moved = model_pts + np.where(bad_cell[cell_id, None], shift[cell_id], 0.0)
+        _, nearest_moved = obj.tree.query(moved)
+        patch_codes[on_obj] = obj.vertex_codes[nearest_moved]
+        patch_hit[np.flatnonzero(on_obj)[bad_cell[cell_id]]] = True
+
+    ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    noisy = pts + ray * rng.normal(0.0, config.depth_noise_mm, size=(n, 1)) if config.depth_noise_mm > 0 else pts
+
+    fg_pred = np.where(
+        on_obj, rng.random(n) >= config.mask_fn_rate, rng.random(n) < min(config.mask_fp_rate * scale, 1.0)
+    )
+    u = rng.beta(config.mask_conf_ab[0], config.mask_conf_ab[1], size=n)
+    mask_prob = np.where(fg_pred, 0.5 + 0.5 * u, 0.5 - 0.5 * u)
+    mask_prob = np.clip(mask_prob, 1e-6, 1.0 - 1e-6)
+
+    random_codes = obj.vertex_codes[rng.integers(0, obj.vertices_mm.shape[0], size=n)]
+    gross = on_obj & (rng.random(n) < min(config.gross_outlier_rate * scale, 1.0))
+    outlier = gross | (~on_obj)
+    base_codes = np.where(outlier, random_codes, patch_codes)
+    bits = codes_to_bits(base_codes)
+    flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
+    pred_bits = bits ^ flips
+    conf_flipped = _confidence(rng, config.flipped_conf_ab, (n, N_BITS))
+    conf_correct = _confidence(rng, config.correct_conf_ab, (n, N_BITS))
+    conf = np.where(flips, conf_flipped, conf_correct)
+    code_prob = np.where(pred_bits, conf, 1.0 - conf)
+    prediction = Prediction(
+        xyz_m=(noisy / 1000.0).astype(np.float32),
+        mask_prob=mask_prob.astype(np.float32),
+        code_prob=code_prob.astype(np.float32),
+        obj_id=int(obj_id),
+        scene_id=int(scene_id),
+        im_id=int(im_id),
+        R_gt=R.copy(),
+        t_gt_mm=t.copy(),
+    )
+    return SimulatedPrediction(prediction, gt_codes, on_obj, outlier | patch_hit)
+
+
+def input_precision(prediction: Prediction, code_points_mm: NDArray[np.float64], tolerance_mm: float = 10.0) -> float:
+    """Fraction of foreground points with a defined code whose code point, under the GT pose, is
+    within tolerance of the observed point: the solver's first-iteration precision (paper Tab. 2)."""
+    from hipose_bop.solvers.hierarchical import gt_inliers_from_codes, hard_codes_from_probs
+
+    if not prediction.has_gt:
+        raise ValueError("input_precision: the prediction has no GT pose")
+    fg = prediction.mask_prob > 0.5
+    codes = hard_codes_from_probs(prediction.code_prob[fg])
+    ok = ~np.isnan(code_points_mm[codes, 0])
+    X = 1000.0 * prediction.xyz_m[fg][ok].astype(np.float64)
+    if X.shape[0] == 0:
+        return float("nan")
+    hits = gt_inliers_from_codes(X, codes[ok], code_points_mm, prediction.R_gt, prediction.t_gt_mm, tolerance_mm)
+    return float(hits.mean())
+
+
+def calibrate_error_scale(
+    points_mm: ArrayLike,
+    is_object: ArrayLike,
+    R_gt: ArrayLike,
+    t_gt_mm: ArrayLike,
+    obj: SimulationObject,
+    config: SimulationConfig,
+    target_precision: float = 0.661,
+    seeds: tuple[int, ...] = (0, 1, 2, 3),
+    iterations: int = 20,
+) -> tuple[float, float]:
+    """Bisect ``error_scale`` in [0, 4] so that the mean ``input_precision`` over ``seeds`` hits the
+    target (precision falls monotonically with the scale, up to sampling noise).
+
+    Returns (error_scale, achieved precision). Raises ValueError when even scale 0 is below target
+    (the depth itself is too far from the model).
+    """
+
+    def precision_at(scale: float) -> float:
+        cfg = replace(config, error_scale=scale)
+        values = []
+        for s in seeds:
+            sim = simulate_prediction(points_mm, is_object, R_gt, t_gt_mm, obj, cfg, s)
+            values.append(input_precision(sim.prediction, obj.code_points_mm))
+        return float(np.mean(values))
+
+    lo, hi = 0.0, 4.0
+    best = precision_at(lo)
+    if best < target_precision:
+        raise ValueError(
+            f"calibrate_error_scale: precision without code errors is {best:.3f} < target {target_precision}"
+        )
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if precision_at(mid) > target_precision:
+            lo = mid
+        else:
+            hi = mid
+    scale = 0.5 * (lo + hi)
+    return scale, precision_at(scale)
+
+
+def depth_to_box_points(
+    depth_mm: ArrayLike, K: ArrayLike, box_xywh: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """Back-project the valid depth pixels (> 0) of a box to camera-frame points (M, 3) mm.
+
+    Pixel (u, v) is taken at its centre (u + 0.5, v + 0.5), the BOP/OpenCV convention. Returns the
+    points and their pixel coordinates (M, 2) as (u, v).
+    """
+    depth = np.asarray(depth_mm, dtype=np.float64)
+    K = np.asarray(K, dtype=np.float64)
+    if depth.ndim != 2 or K.shape != (3, 3):
+        raise ValueError(f"depth_to_box_points: depth must be (H, W) and K (3, 3); got {depth.shape}, {K.shape}")
+    x, y, w, h = np.asarray(box_xywh, dtype=np.float64).reshape(4)
+    H, W = depth.shape
+    u0, v0 = int(np.clip(np.floor(x), 0, W)), int(np.clip(np.floor(y), 0, H))
+    u1, v1 = int(np.clip(np.ceil(x + w), 0, W)), int(np.clip(np.ceil(y + h), 0, H))
+    vv, uu = np.mgrid[v0:v1, u0:u1]
+    z = depth[v0:v1, u0:u1]
+    valid = z > 0
+    uu, vv, z = uu[valid], vv[valid], z[valid]
+    X = (uu + 0.5 - K[0, 2]) * z / K[0, 0]
+    Y = (vv + 0.5 - K[1, 2]) * z / K[1, 1]
+    return np.stack([X, Y, z], axis=1), np.stack([uu, vv], axis=1).astype(np.int64)
+
+
+def points_to_object_mask(
+    points_mm: ArrayLike, R_gt: ArrayLike, t_gt_mm: ArrayLike, obj: SimulationObject, tolerance_mm: float = 15.0
+) -> NDArray[np.bool_]:
+    """(M,) bool: points within ``tolerance_mm`` of the GT-posed model (nearest encoding vertex).
+
+    A render-free visible mask: occluders and background are farther from the model surface.
+    The default 15 mm is BOP's visibility delta.
+    """
+    pts = np.asarray(points_mm, dtype=np.float64)
+    R = np.asarray(R_gt, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t_gt_mm, dtype=np.float64).reshape(3)
+    dist, _ = obj.tree.query((pts - t) @ R, distance_upper_bound=tolerance_mm)
+    return np.isfinite(dist)
+
+
+def model_to_box_xywh(vertices_mm: ArrayLike, R: ArrayLike, t_mm: ArrayLike, K: ArrayLike, width: int, height: int):
+    """Tight box (x, y, w, h) in pixels of the projected model, clipped to the image."""
+    v = np.asarray(vertices_mm, dtype=np.float64) @ np.asarray(R, dtype=np.float64).T + np.asarray(t_mm).reshape(3)
+    uvw = v @ np.asarray(K, dtype=np.float64).T
+    uv = uvw[:, :2] / uvw[:, 2:3]
+    lo = np.clip(uv.min(axis=0), 0, [width, height])
+    hi = np.clip(uv.max(axis=0), 0, [width, height])
+    return np.array([lo[0], lo[1], hi[0] - lo[0], hi[1] - lo[1]])

@@ -1,0 +1,324 @@
+"""Typed training configuration loaded from YAML (spec hipose.md §11, §12).
+
+A YAML file mirrors :class:`TrainConfig`: top-level ``name``, ``device`` and the sections
+``dataset``, ``model``, ``loss``, ``optim``, ``schedule``, ``logging``. Keys missing from the file
+take the defaults below (the paper's values); an unknown key or a wrongly typed value is a
+``ValueError`` naming the file, the dotted key and the expected form. Presets are the YAML files of
+``hipose_bop/configs`` (``lmo``, ``ycbv``, ``tless``, ``lmo_all``, ``demo``); ``load_config`` takes
+a preset name or a path, plus ``key.sub=value`` overrides (values parsed as YAML).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "DatasetConfig",
+    "ModelConfig",
+    "LossConfig",
+    "OptimConfig",
+    "ScheduleConfig",
+    "LoggingConfig",
+    "TrainConfig",
+    "preset_names",
+    "preset_path",
+    "dict_to_config",
+    "config_to_dict",
+    "apply_overrides",
+    "load_config",
+    "save_config",
+]
+
+
+@dataclass
+class DatasetConfig:
+    """Training data (BOP layout) and the input pipeline.
+
+    root: BOP datasets root holding ``<name>/``; split: training split (PBR only, as the paper);
+    obj_ids: objects to train on (None = all of the dataset); per_object: one network per object
+    (paper) or one network for all ``obj_ids`` (its head then has 17 channels per object);
+    visib_fract_min: instance filter (original 0.2); val_fraction: share of the *training*
+    images held out for validation (never the test split), drawn with ``schedule.seed``;
+    code_labels_dir: folder under ``<root>/<name>`` with the per-instance GT code PNGs
+    (``{split}`` is substituted; original layout ``<scene>/<im>_<inst>.png``, id = R | G<<8 | B<<16);
+    color_order: "bgr" (parity with the original and its checkpoints) or "rgb";
+    depth_aug: "none" or "megapose" (paper; the released configs had it off).
+    """
+
+    root: str = "datasets"
+    name: str = "lmo"
+    split: str = "train_pbr"
+    obj_ids: list[int] | None = None
+    per_object: bool = True
+    visib_fract_min: float = 0.2
+    val_fraction: float = 0.02
+    val_max_samples: int = 256
+    max_scenes: int | None = None
+    code_labels_dir: str = "{split}_GT"
+    crop_size: int = 256
+    padding: float = 1.5
+    n_points: int = 2730
+    color_order: str = "bgr"
+    color_aug: bool = True
+    color_aug_prob: float = 0.8
+    depth_aug: str = "megapose"
+    depth_aug_prob: float = 0.3
+    box_jitter: bool = True
+    jitter_scale: float = 0.25
+    jitter_shift: float = 0.25
+    num_workers: int = 4
+
+    def __post_init__(self) -> None:
+        if self.color_order not in ("bgr", "rgb"):
+            raise ValueError(f"dataset.color_order must be 'bgr' or 'rgb'; got {self.color_order!r}")
+        if self.depth_aug not in ("none", "megapose"):
+            raise ValueError(f"dataset.depth_aug must be 'none' or 'megapose'; got {self.depth_aug!r}")
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ValueError(f"dataset.val_fraction must be in [0, 1); got {self.val_fraction}")
+
+
+@dataclass
+class ModelConfig:
+    """Network: a preset of ``hipose_bop.model.presets`` plus field overrides."""
+
+    preset: str = "convnext_base"
+    backbone_weights: str | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class LossConfig:
+    """kind: "bce" (original code) or "l1" (paper); alpha: code-loss weight (3);
+    code_mask: points of the code loss, "predicted" (both), "gt" or "none"."""
+
+    kind: str = "bce"
+    alpha: float = 3.0
+    code_mask: str = "predicted"
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("bce", "l1"):
+            raise ValueError(f"loss.kind must be 'bce' or 'l1'; got {self.kind!r}")
+        if self.code_mask not in ("predicted", "gt", "none"):
+            raise ValueError(f"loss.code_mask must be 'predicted', 'gt' or 'none'; got {self.code_mask!r}")
+
+
+@dataclass
+class OptimConfig:
+    """Adam with a constant learning rate (paper: 1e-4); amp = mixed precision on CUDA only."""
+
+    name: str = "adam"
+    lr: float = 1e-4
+    weight_decay: float = 0.0
+    grad_clip_norm: float | None = None
+    amp: bool = True
+
+    def __post_init__(self) -> None:
+        if self.name not in ("adam", "adamw"):
+            raise ValueError(f"optim.name must be 'adam' or 'adamw'; got {self.name!r}")
+        if self.lr <= 0:
+            raise ValueError(f"optim.lr must be > 0; got {self.lr}")
+
+
+@dataclass
+class ScheduleConfig:
+    """Iterations and intervals (paper: batch 32, 380k iterations; original saves every 1000)."""
+
+    batch_size: int = 32
+    iterations: int = 380_000
+    checkpoint_every: int = 1000
+    keep_last: int = 3
+    val_every: int = 1000
+    val_batches: int = 8
+    log_every: int = 20
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for key in ("batch_size", "iterations", "checkpoint_every", "keep_last", "val_every", "log_every"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"schedule.{key} must be >= 1; got {getattr(self, key)}")
+
+
+@dataclass
+class LoggingConfig:
+    """out_dir/<run_name>: checkpoints/, train.csv, val.csv, tensorboard/, config.yaml."""
+
+    out_dir: str = "results/train"
+    run_name: str | None = None
+    tensorboard: bool = True
+    csv: bool = True
+    progress: bool = True
+
+
+@dataclass
+class TrainConfig:
+    """The whole training run; ``device``: "auto" (CUDA if present), "cpu" or "cuda[:i]"."""
+
+    name: str = "hipose"
+    device: str = "auto"
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    logging: LoggingConfig = field(default_factory=LoggingConfig)
+
+
+def _configs_dir() -> Path:
+    return Path(str(resources.files("hipose_bop") / "configs"))
+
+
+def preset_names() -> list[str]:
+    """Names of the YAML presets shipped in ``hipose_bop/configs``."""
+    return sorted(p.stem for p in _configs_dir().glob("*.yaml"))
+
+
+def preset_path(name_or_path: str | Path) -> Path:
+    """A preset name (``demo``) or a YAML path -> the file path; ValueError if neither exists."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        if not path.is_file():
+            raise ValueError(f"config file {path} does not exist")
+        return path
+    candidate = _configs_dir() / f"{name_or_path}.yaml"
+    if not candidate.is_file():
+        raise ValueError(f"unknown config {name_or_path!r}: not a file and not a preset {preset_names()}")
+    return candidate
+
+
+def _check_value(value: Any, hint: Any, where: str) -> Any:
+    """Validate / lightly coerce one YAML value against a type hint (int -> float allowed)."""
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for arg in args:
+            if arg is type(None):
+                continue
+            try:
+                return _check_value(value, arg, where)
+            except ValueError as error:
+                errors.append(str(error))
+        raise ValueError(errors[0] if errors else f"{where}: bad value {value!r}")
+    if origin is list:
+        if not isinstance(value, list | tuple):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        return [_check_value(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)] if args else list(value)
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ValueError(f"{where}: expected a mapping, got {value!r}")
+        return dict(value)
+    if hint is Any:
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"{where}: expected true/false, got {value!r}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if hint is str:
+        if not isinstance(value, str):
+            raise ValueError(f"{where}: expected a string, got {value!r}")
+        return value
+    raise ValueError(f"{where}: unsupported type {hint}")
+
+
+def _build(cls: type, data: Any, where: str, source: str) -> Any:
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"{source}: '{where or 'top level'}' must be a mapping; got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:
+        key = f"{where}.{unknown[0]}" if where else unknown[0]
+        raise ValueError(f"{source}: unknown key '{key}'; expected one of {names}")
+    kwargs = {}
+    for name in names:
+        if name not in data:
+            continue
+        key = f"{where}.{name}" if where else name
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = _build(hint, data[name], key, source)
+        else:
+            try:
+                kwargs[name] = _check_value(data[name], hint, key)
+            except ValueError as error:
+                raise ValueError(f"{source}: {error}") from None
+    try:
+        return cls(**kwargs)
+    except ValueError as error:
+        raise ValueError(f"{source}: {error}") from None
+
+
+def dict_to_config(data: dict[str, Any], source: str = "<dict>") -> TrainConfig:
+    """A nested mapping -> TrainConfig; ``source`` names the file in error messages."""
+    return _build(TrainConfig, data, "", source)
+
+
+def config_to_dict(config: TrainConfig) -> dict[str, Any]:
+    """TrainConfig -> plain nested dict (YAML-serialisable)."""
+    return dataclasses.asdict(config)
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
+    """Apply ``section.key=value`` strings to a nested dict (values parsed with YAML)."""
+    out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
+    for item in overrides or []:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must have the form key.sub=value")
+        key, raw = item.split("=", 1)
+        parts = [p for p in key.strip().split(".") if p]
+        if not parts:
+            raise ValueError(f"override {item!r} has an empty key")
+        node = out
+        for part in parts[:-1]:
+            child = node.get(part)
+            if child is None:
+                child = {}
+            elif not isinstance(child, dict):
+                raise ValueError(f"override {item!r}: '{part}' is not a section")
+            node[part] = dict(child)
+            node = node[part]
+        node[parts[-1]] = yaml.safe_load(raw)
+    return out
+
+
+def load_config(name_or_path: str | Path, overrides: list[str] | None = None) -> TrainConfig:
+    """Load a preset name or YAML file, apply overrides, validate -> TrainConfig."""
+    path = preset_path(name_or_path)
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path}: not valid YAML ({error})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: top level must be a mapping; got {type(data).__name__}")
+    source = str(path) + (" (with overrides)" if overrides else "")
+    return dict_to_config(apply_overrides(data, overrides), source)
+
+
+def save_config(config: TrainConfig, path: str | Path) -> Path:
+    """Write the config as YAML atomically."""
+    from hipose_bop.data.io import atomic_write
+
+    path = Path(path)
+    with atomic_write(path) as handle:
+        handle.write(yaml.safe_dump(config_to_dict(config), sort_keys=False))
+    return path
