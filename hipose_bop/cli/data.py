@@ -10,7 +10,10 @@ from pathlib import Path
 def _make_demo(args: argparse.Namespace) -> int:
     from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset
 
-    config = DemoConfig.preset(args.preset, seed=args.seed)
+    if args.config is not None:
+        config = DemoConfig.from_yaml(args.config)
+    else:
+        config = DemoConfig.preset(args.preset, seed=args.seed)
     out = generate_demo_dataset(args.datasets_root, config, progress=not args.quiet)
     problems = [] if args.no_validate else validate_demo_dataset(args.datasets_root, config.name)
     for problem in problems:
@@ -68,6 +71,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
     p.add_argument("--preset", default="default", help="size preset: tiny, default, medium, large")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--config", type=Path, default=None, help="a DemoConfig YAML instead of a preset")
     p.add_argument("--no-validate", action="store_true", help="skip reading the dataset back")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_make_demo)

@@ -33,7 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--config", required=True, help="preset name (lmo, ycbv, tless, lmo_all, demo) or YAML file")
     p.add_argument(
-        "--set", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a config value, e.g. --set schedule.iterations=1000 --set dataset.obj_ids=[5] (repeatable)",
     )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint of the run")

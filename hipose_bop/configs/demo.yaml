@@ -5,6 +5,9 @@
 # Everything else follows the paper preset (BCE code loss on the predicted mask, alpha 3).
 name: demo
 device: auto
+# One intra-op thread + one data worker fill 2 cores; 2 threads were 10x slower per step on a
+# loaded 2-core machine (benchmarks/bench_train.py).
+torch_threads: 1
 dataset:
   root: datasets
   name: demo
@@ -43,10 +46,10 @@ optim:
   amp: true
 schedule:
   batch_size: 8
-  iterations: 300
+  iterations: 500
   checkpoint_every: 50
   keep_last: 2
-  val_every: 100
+  val_every: 125
   val_batches: 4
   log_every: 10
   seed: 0

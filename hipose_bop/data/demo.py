@@ -64,6 +64,7 @@ __all__ = [
     "LMO_K",
     "generate_demo_dataset",
     "validate_demo_dataset",
+    "visib_to_targets",
 ]
 
 GENERATOR_VERSION = "1"

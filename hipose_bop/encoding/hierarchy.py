@@ -101,7 +101,8 @@ def segment_kmeans2(
     for _ in range(attempts):
         centres = _kmeanspp_centres(points, dseg, starts, sizes, rng)
         active = np.ones(n_dense, dtype=bool)
-        labels, compact = _assign(points, dseg, centres, n_dense)
+        labels = _nearest_labels(points, dseg, centres)
+        assigned_with = centres  # centres of each group's last assignment (for its compactness)
         n_updates = max(max_iter, 2) - 1  # OpenCV: the loop breaks when ++iter == max(maxCount, 2)
         for update in range(1, n_updates + 1):
             new = _centres_from_labels(points, dseg, labels, centres, n_dense)
@@ -110,9 +111,10 @@ def segment_kmeans2(
             active &= shift > eps2
             if update == n_updates or not active.any():
                 break
-            new_labels, new_compact = _assign(points, dseg, centres, n_dense)
-            labels = np.where(active[dseg], new_labels, labels)
-            compact = np.where(active, new_compact, compact)
+            labels = np.where(active[dseg], _nearest_labels(points, dseg, centres), labels)
+            assigned_with = np.where(active[:, None, None], centres, assigned_with)
+        # Compactness of the last assignment, computed once per attempt instead of every round.
+        compact = _segment_sum(_sq_dist(points, assigned_with[dseg, labels]), dseg, n_dense)
         better = compact < best_compact
         best_compact = np.where(better, compact, best_compact)
         best_centres = np.where(better[:, None, None], centres, best_centres)
@@ -121,13 +123,15 @@ def segment_kmeans2(
     return out
 
 
-def _assign(
-    points: NDArray[np.float64], dseg: NDArray[np.int64], centres: NDArray[np.float64], n_dense: int
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-    """Nearest-centre labels (N,) (ties -> 0) and per-group compactness (G,)."""
-    d0 = _sq_dist(points, centres[dseg, 0])
-    d1 = _sq_dist(points, centres[dseg, 1])
-    return (d1 < d0).astype(np.int64), _segment_sum(np.minimum(d0, d1), dseg, n_dense)
+def _nearest_labels(
+    points: NDArray[np.float64], dseg: NDArray[np.int64], centres: NDArray[np.float64]
+) -> NDArray[np.int64]:
+    """Nearest-centre labels (N,), ties -> 0. Uses d1 < d0 <=> p.(c1 - c0) > (|c1|^2 - |c0|^2) / 2:
+    one dot product per point instead of two distances (this is the hot loop)."""
+    c0, c1 = centres[:, 0], centres[:, 1]
+    w = c1 - c0
+    b = 0.5 * (np.einsum("ij,ij->i", c1, c1) - np.einsum("ij,ij->i", c0, c0))
+    return (np.einsum("ij,ij->i", points, w[dseg]) > b[dseg]).astype(np.int64)
 
 
 def _centres_from_labels(

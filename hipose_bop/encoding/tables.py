@@ -33,15 +33,16 @@ class RegionTables:
         code_points_mm: (2^d, 3) float64, the raw code-to-model-point table (NaN rows = empty codes).
         centers_mm: (2^(d+1), 3) float64, heap layout: row (1 << b) + p = centre of prefix p of length b.
         empty: (2^(d+1),) bool, True where a region has no finite member (centre is NaN).
-        filled_mm: (d + 1, 2^d, 3) float64; ``filled_mm[b]`` is the code-point table with each NaN
-            row replaced by the centre of its level-b region (level 0 = whole surface).
+        filled_planar_mm: (d + 1, 3, 2^d) float64; ``filled_planar_mm[b, a]`` is coordinate a of the
+            code-point table with each NaN row replaced by the centre of its level-b region (level 0 =
+            whole surface). Planar (coordinate-major) so a solver gathers each coordinate contiguously.
     """
 
     n_bits: int
     code_points_mm: NDArray[np.float64]
     centers_mm: NDArray[np.float64]
     empty: NDArray[np.bool_]
-    filled_mm: NDArray[np.float64]
+    filled_planar_mm: NDArray[np.float64]
 
     def centers_at(self, b: int) -> NDArray[np.float64]:
         """Centres (2^b, 3) in mm of the level-b regions (a view)."""
@@ -55,9 +56,9 @@ class RegionTables:
 
     def members_at(self, b: int) -> NDArray[np.float64]:
         """Members (2^b, 2^(d-b), 3) in mm of the level-b regions, NaN members replaced by the
-        region centre (a view of ``filled_mm[b]``)."""
+        region centre (a copy, in code order)."""
         self._check_level(b)
-        return self.filled_mm[b].reshape(1 << b, 1 << (self.n_bits - b), 3)
+        return self.filled_planar_mm[b].T.reshape(1 << b, 1 << (self.n_bits - b), 3)
 
     def raw_members_at(self, b: int) -> NDArray[np.float64]:
         """Members (2^b, 2^(d-b), 3) in mm with NaN rows kept (a view of ``code_points_mm``)."""
@@ -106,7 +107,7 @@ def build_region_tables(code_points_mm: ArrayLike, n_bits: int = 16) -> RegionTa
     size = 1 << n_bits
     centers = np.full((2 << n_bits, 3), np.nan)
     empty = np.ones(2 << n_bits, dtype=bool)
-    filled = np.empty((n_bits + 1, size, 3))
+    filled = np.empty((n_bits + 1, 3, size))
     with warnings.catch_warnings():
         # nanmean of an all-NaN region warns and returns NaN: that is the "empty" flag.
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -115,7 +116,9 @@ def build_region_tables(code_points_mm: ArrayLike, n_bits: int = 16) -> RegionTa
             level_centers = np.nanmean(members, axis=1)
             centers[1 << b : 2 << b] = level_centers
             empty[1 << b : 2 << b] = np.isnan(level_centers[:, 0])
-            filled[b] = np.where(np.isnan(members), level_centers[:, None, :], members).reshape(size, 3)
+            filled[b] = np.where(np.isnan(members), level_centers[:, None, :], members).reshape(size, 3).T
     for array in (centers, empty, filled):
         array.setflags(write=False)
-    return RegionTables(n_bits=n_bits, code_points_mm=table, centers_mm=centers, empty=empty, filled_mm=filled)
+    return RegionTables(
+        n_bits=n_bits, code_points_mm=table, centers_mm=centers, empty=empty, filled_planar_mm=filled
+    )

@@ -365,10 +365,11 @@ def compute_error_tables(
     setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory)
 
     n_workers = (os.cpu_count() or 1) if n_workers is None else max(1, int(n_workers))
+    n_workers = min(n_workers, len(jobs))  # spawning costs seconds per worker
     rows: list[dict[str, Any]] = []
     gt_rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=f"BOP19 errors {dataset}/{split}", unit="im", disable=not progress)
-    if n_workers == 1 or len(jobs) <= 1:
+    if n_workers <= 1:
         saved = dict(_STATE)
         _worker_init(setup)
         _STATE["inst_counts"] = inst_counts

@@ -130,4 +130,6 @@ def auc_table(
     per = {int(o): auc_posecnn(err_m[obj == o], max_threshold_m) if np.any(obj == o) else float("nan")
            for o in keys}
     counts = {int(o): int(np.sum(obj == o)) for o in keys}
-    return ObjectTable(per, counts, float(np.nanmean(list(per.values()))), auc_posecnn(err_m, max_threshold_m))
+    finite = [v for v in per.values() if not np.isnan(v)]  # objects without any error < max are NaN
+    mean = float(np.mean(finite)) if finite else float("nan")
+    return ObjectTable(per, counts, mean, auc_posecnn(err_m, max_threshold_m))

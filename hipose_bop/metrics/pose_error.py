@@ -27,7 +27,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
-from hipose_bop.metrics._nn import HAVE_NUMBA, GridIndex, grid_nearest_distances
 from hipose_bop.metrics.symmetry import symmetries_to_arrays
 
 __all__ = [
@@ -103,7 +102,6 @@ class PointModel:
     hull_idx: NDArray[np.int64]
     probe_idx: NDArray[np.int64]
     _tree: cKDTree | None = field(default=None, repr=False)
-    _grid: GridIndex | None = field(default=None, repr=False)
 
     @classmethod
     def from_points(cls, pts: ArrayLike, n_probe: int = 48) -> PointModel:
@@ -134,13 +132,6 @@ class PointModel:
         if self._tree is None:
             self._tree = cKDTree(self.pts)
         return self._tree
-
-    @property
-    def grid(self) -> GridIndex:
-        """Voxel grid on the model-frame points for the exact compiled ADI search (built on first use)."""
-        if self._grid is None:
-            self._grid = GridIndex.build(self.pts)
-        return self._grid
 
 
 def as_point_model(pts: ArrayLike | PointModel) -> PointModel:
@@ -236,10 +227,10 @@ def adi(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: Arr
         query = (pts_gt - t_e) @ R_e
         # |q_i - x_i| is attained by a model point (x_i itself): an exact starting bound per query.
         bounds = np.sqrt(np.sum((query - P) ** 2, axis=1))
-        if HAVE_NUMBA:
-            return float(grid_nearest_distances(model.grid, query, bounds).mean())
         bound = float(bounds.max()) * (1 + 1e-9) + 1e-9  # no query has its nearest point farther
-        return float(model.tree.query(query, k=1, distance_upper_bound=bound)[0].mean())
+        # Queries in the tree's leaf order (x_i's position) keep consecutive searches in cache.
+        order = model.tree.indices
+        return float(model.tree.query(query[order], k=1, distance_upper_bound=bound)[0].mean())
     pts_est = _transform(P, R_e, t_e)
     dist, _ = cKDTree(pts_est).query(pts_gt, k=1)
     return float(dist.mean())

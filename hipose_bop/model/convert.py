@@ -43,6 +43,7 @@ __all__ = [
     "compare_state_dict",
     "load_original_checkpoint",
     "save_original_checkpoint",
+    "detect_preset",
 ]
 
 # Keys under which a training checkpoint may hold the network's state dict, in the order tried.
@@ -258,6 +259,39 @@ def load_original_checkpoint(
     loadable = {key: value for key, value in state.items() if key in reference and key not in bad}
     model.load_state_dict(loadable, strict=strict)
     return report
+
+
+def detect_preset(
+    checkpoint: str | os.PathLike[str] | Mapping[str, Any],
+    candidates: tuple[str, ...] = ("convnext_base", "convnext_large", "convnext_small", "convnext_tiny", "demo"),
+    **overrides: Any,
+) -> str:
+    """Name of the preset whose network matches the checkpoint key by key and shape by shape.
+
+    Useful for the released checkpoints, believed to be `convnext_base` (`hipose.md` §6.1,
+    [unverified]). Candidates are built on the meta device (no memory, no init cost); ``overrides``
+    are applied to each (e.g. ``n_code_bits``). Raises a :class:`CheckpointError` listing the closest
+    candidate's report when none matches.
+    """
+    from hipose_bop.model.network import build_network  # local: network imports are heavier
+
+    if isinstance(checkpoint, Mapping):
+        source, obj = "<dict>", checkpoint
+    else:
+        source, obj = str(checkpoint), load_checkpoint_file(checkpoint)
+    state, _, _ = extract_state_dict(obj, source)
+    state = original_to_ours(state)
+    reports: list[tuple[int, str, ConversionReport]] = []
+    for name in candidates:
+        with torch.device("meta"):
+            net = build_network(name, **overrides)
+        report = compare_state_dict(net.state_dict(), state, source=source)
+        if report.ok:
+            return name
+        reports.append((len(report.missing) + len(report.unexpected) + len(report.mismatched), name, report))
+    _, best_name, best = min(reports, key=lambda item: item[0])
+    raise CheckpointError(f"checkpoint {source} matches no preset of {list(candidates)}; closest is "
+                          f"{best_name!r}:\n{best.summary()}")
 
 
 def save_original_checkpoint(

@@ -232,6 +232,7 @@ def frame_to_crop_inputs(
     rng: np.random.Generator,
     *,
     padding: float | None = 1.5,
+    truncate_box: bool = True,
     n_points: int = N_POINTS,
     size: int = CROP_SIZE,
     color_order: ColorOrder = "bgr",
@@ -244,8 +245,10 @@ def frame_to_crop_inputs(
     rgb: (H, W, 3) uint8 **RGB** (the project's convention; converted to ``color_order``);
     depth_mm: (H, W) float depth in mm (0 = invalid); K: (3, 3); box_xywh: (x, y, w, h) px;
     padding: ratio for ``pad_box_xywh`` or None when the box is already padded (training's
-    jittered box); mask_visib: (H, W) bool/uint8 visible mask; code_image: (H, W) int GT code ids
-    of the object rendered alone (0 = background).
+    jittered box); truncate_box: int()-truncate the box before padding, as the original's
+    detection loader does (parity; boxes from ``gt_info`` are ints anyway);
+    mask_visib: (H, W) bool/uint8 visible mask; code_image: (H, W) int GT code ids of the object
+    rendered alone (0 or -1 = background).
     """
     rgb = np.asarray(rgb)
     depth = np.asarray(depth_mm, dtype=np.float32)
@@ -258,7 +261,10 @@ def frame_to_crop_inputs(
     for name, arr in (("mask_visib", mask_visib), ("code_image", code_image)):
         if arr is not None and np.asarray(arr).shape != depth.shape:
             raise ValueError(f"{name} must have shape {depth.shape}; got {np.asarray(arr).shape}")
-    box = pad_box_xywh(box_xywh, padding) if padding is not None else tuple(int(v) for v in box_xywh)
+    box_in = _check_box(box_xywh)
+    if truncate_box:
+        box_in = tuple(float(int(v)) for v in box_in)  # type: ignore[assignment]
+    box = pad_box_xywh(box_in, padding) if padding is not None else tuple(int(v) for v in box_in)
     square = box_to_square_box(box)
     color = rgb[..., ::-1] if color_order == "bgr" else rgb
     rgb_crop = crop_square_resize(np.ascontiguousarray(color), square, size)
@@ -283,7 +289,9 @@ def frame_to_crop_inputs(
     return out
 
 
-def crop_inputs_to_network_dict(inputs: CropInputs, point_index_builder: object | None = None) -> dict[str, torch.Tensor]:
+def crop_inputs_to_network_dict(
+    inputs: CropInputs, point_index_builder: object | None = None
+) -> dict[str, torch.Tensor]:
     """Tensors (no batch dimension) under the original's input names (spec §6.2): ``rgb``
     (3, S, S), ``cld_rgb_nrm`` (9, N), ``choose`` (1, N), plus the per-level neighbour indices
     from ``point_index_builder(xyz_map_m (S, S, 3) tensor, choose (N,) tensor) -> dict`` (e.g.

@@ -207,6 +207,12 @@ class HiPoseNet(nn.Module):
                 raise ValueError(f"HiPoseNet inputs[{key!r}]: expected shape {(b, *shape)}; got {tuple(value.shape)}")
             if not key.startswith("cld_xyz") and value.dtype != torch.int64:
                 raise ValueError(f"HiPoseNet inputs[{key!r}]: expected int64 indices; got {value.dtype}")
+        dtype = self.rndla_pre_stages.conv.weight.dtype
+        for key in ("rgb", "cld_rgb_nrm", *(f"cld_xyz{i}" for i in range(4))):
+            if inputs[key].dtype != dtype:
+                raise ValueError(
+                    f"HiPoseNet inputs[{key!r}]: expected {dtype} like the network; got {inputs[key].dtype}"
+                )
         return b, n, side
 
     def forward(self, inputs: Mapping[str, Tensor]) -> dict[str, Tensor]:
@@ -282,7 +288,8 @@ def synthetic_inputs(
     n = config.n_points if n_points is None else n_points
     side = config.crop_size if crop_size is None else crop_size
     gen = torch.Generator().manual_seed(seed)
-    v, u = torch.meshgrid(torch.arange(side, dtype=torch.float64), torch.arange(side, dtype=torch.float64), indexing="ij")
+    axis = torch.arange(side, dtype=torch.float64)
+    v, u = torch.meshgrid(axis, axis, indexing="ij")
     f = 1.2 * side  # focal length of the resized crop, roughly LM-O's after crop-resize
     samples = []
     for _ in range(batch_size):

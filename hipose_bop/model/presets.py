@@ -99,7 +99,9 @@ class NetworkConfig:
         for ratio in self.sub_sampling_ratio:
             n //= ratio
         if n < 1:
-            raise ValueError(f"NetworkConfig.n_points={self.n_points} vanishes after sub-sampling {self.sub_sampling_ratio}")
+            raise ValueError(
+                f"NetworkConfig.n_points={self.n_points} vanishes after sub-sampling {self.sub_sampling_ratio}"
+            )
         if self.rndla_k < 1 or self.n_code_bits < 1:
             raise ValueError("NetworkConfig.rndla_k and n_code_bits must be >= 1")
         if self.backbone_weights is not None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -26,6 +27,7 @@ __all__ = [
     "gather_neighbours",
     "neighbours_to_maxpool",
     "nearest_to_features",
+    "KNN_BACKENDS",
     "knn_indices",
     "xyz_map_to_grid",
     "build_point_indices",
@@ -176,16 +178,43 @@ class DilatedResBlock(nn.Module):
 # ----------------------------------------------------------------------------------------------
 
 
-def knn_indices(support: Tensor, query: Tensor, k: int) -> Tensor:
+KNN_BACKENDS = ("auto", "torch", "kdtree")
+
+
+def knn_indices(support: Tensor, query: Tensor, k: int, backend: str = "torch") -> Tensor:
     """k nearest support points of every query point, exact L2, nearest first.
 
-    support (..., M, 3), query (..., Q, 3) -> (..., Q, k) int64 indices into M. Replaces
-    `DP.knn_search(support, query, k)` (nanoflann); distances are computed without the matmul
-    shortcut of ``cdist`` so that near-ties are ranked as an exact search ranks them.
+    support (..., M, 3), query (..., Q, 3) -> (..., Q, k) int64 indices into M, on the input device.
+    Replaces `DP.knn_search(support, query, k)` (nanoflann). Backends:
+
+    * ``"torch"``: ``cdist`` + ``topk`` (``argmin`` for k = 1), batched, any device. Distances are
+      computed without the matmul shortcut of ``cdist`` so near-ties rank as in an exact search.
+    * ``"kdtree"``: scipy's exact ``cKDTree`` per sample on the CPU, ~10x faster than cdist for the
+      input pipeline's CPU workers (the dense 4096 x 682 distance matrices dominate otherwise).
+    * ``"auto"``: ``kdtree`` for CPU tensors, ``torch`` elsewhere.
+
+    Both return the same indices except for the order among exactly equal distances.
     """
+    if backend not in KNN_BACKENDS:
+        raise ValueError(f"knn_indices: backend must be one of {KNN_BACKENDS}; got {backend!r}")
     if k > support.shape[-2]:
         raise ValueError(f"knn_indices: k={k} exceeds the {support.shape[-2]} support points")
+    if backend == "auto":
+        backend = "kdtree" if support.device.type == "cpu" else "torch"
+    if backend == "kdtree":
+        from scipy.spatial import cKDTree  # local import: only the CPU path needs scipy
+
+        batch_shape = query.shape[:-2]
+        sup = support.detach().reshape(-1, *support.shape[-2:]).double().cpu().numpy()
+        qry = query.detach().reshape(-1, *query.shape[-2:]).double().cpu().numpy()
+        if sup.shape[0] != qry.shape[0]:
+            raise ValueError("knn_indices: support and query batch shapes differ")
+        out = np.stack([cKDTree(s).query(q, k=k)[1].reshape(q.shape[0], k) for s, q in zip(sup, qry)])
+        idx = torch.from_numpy(out.astype(np.int64)).reshape(*batch_shape, query.shape[-2], k)
+        return idx.to(support.device)
     dist = torch.cdist(query, support, compute_mode="donot_use_mm_for_euclid_dist")
+    if k == 1:  # argmin is several times cheaper than topk for the many 1-NN look-ups
+        return dist.argmin(dim=-1, keepdim=True)
     return dist.topk(k, dim=-1, largest=False, sorted=True).indices
 
 
@@ -230,16 +259,20 @@ def point_index_shapes(
     return shapes
 
 
-def build_point_indices(xyz_map_m: Tensor, choose: Tensor, config: NetworkConfig) -> dict[str, Tensor]:
+def build_point_indices(
+    xyz_map_m: Tensor, choose: Tensor, config: NetworkConfig, backend: str = "auto"
+) -> dict[str, Tensor]:
     """All per-level coordinates and neighbour indices of the network input, as the original builds them.
 
     Args:
         xyz_map_m: (H, W, 3) or (B, H, W, 3) back-projected crop in metres (camera frame), zeros at
-            invalid depth; H = W (``config.crop_size`` = 256 normally; any multiple of 16). The RGB grids are strided samples of this map,
-            so the whole map is needed, not only the sampled points.
+            invalid depth; H = W (``config.crop_size`` = 256 normally; any multiple of 16). The RGB
+            grids are strided samples of this map, so the whole map is needed, not only the points.
         choose: (N,), (1, N), (B, N) or (B, 1, N) int64 flat pixel indices (row-major in H*W) of the
             sampled points, already in the shuffled order of the pipeline (level i+1 = first N_i//4).
         config: network configuration (k, sub-sampling ratios); N is taken from ``choose``.
+        backend: neighbour search of :func:`knn_indices` (``auto`` = scipy KD-tree on CPU, torch
+            cdist/topk on GPU).
 
     Returns:
         dict with ``cld_xyz{i}`` (N_i, 3) float, ``cld_nei_idx{i}`` (N_i, k), ``cld_sub_idx{i}``
@@ -257,7 +290,9 @@ def build_point_indices(xyz_map_m: Tensor, choose: Tensor, config: NetworkConfig
     xyz_b = xyz_map_m if batched else xyz_map_m.unsqueeze(0)
     b, h, w, _ = xyz_b.shape
     if h != w or h % 16 != 0:
-        raise ValueError(f"build_point_indices: xyz_map_m must be a square crop with side a multiple of 16; got {h}x{w}")
+        raise ValueError(
+            f"build_point_indices: xyz_map_m must be a square crop with side a multiple of 16; got {h}x{w}"
+        )
     if not torch.is_tensor(choose) or choose.dtype not in (torch.int64, torch.int32):
         raise ValueError("build_point_indices: choose must be an int64 tensor of flat pixel indices")
     choose_b = choose.reshape(b, -1).long()
@@ -271,24 +306,28 @@ def build_point_indices(xyz_map_m: Tensor, choose: Tensor, config: NetworkConfig
     cloud = torch.gather(flat, 1, choose_b.unsqueeze(-1).expand(b, n, 3))
     grids = {s: xyz_map_to_grid(xyz_b, s) for s in sorted(set(RGB_DS_STRIDES) | set(RGB_UP_STRIDES))}
     k = config.rndla_k
+
+    def knn(support: Tensor, query: Tensor, kk: int) -> Tensor:
+        return knn_indices(support, query, kk, backend=backend)
+
     out: dict[str, Tensor] = {}
     for i, ratio in enumerate(config.sub_sampling_ratio):
         n_sub = cloud.shape[1] // ratio
-        nei = knn_indices(cloud, cloud, k)
+        nei = knn(cloud, cloud, k)
         sub = cloud[:, :n_sub]  # the order is already random, so a prefix is a random subset
         grid = grids[RGB_DS_STRIDES[i]]
         out[f"cld_xyz{i}"] = cloud
         out[f"cld_nei_idx{i}"] = nei
         out[f"cld_sub_idx{i}"] = nei[:, :n_sub]
-        out[f"cld_interp_idx{i}"] = knn_indices(sub, cloud, 1)
-        out[f"r2p_ds_nei_idx{i}"] = knn_indices(grid, sub, k)
-        out[f"p2r_ds_nei_idx{i}"] = knn_indices(sub, grid, 1)
+        out[f"cld_interp_idx{i}"] = knn(sub, cloud, 1)
+        out[f"r2p_ds_nei_idx{i}"] = knn(grid, sub, k)
+        out[f"p2r_ds_nei_idx{i}"] = knn(sub, grid, 1)
         cloud = sub
     for j, stride in enumerate(RGB_UP_STRIDES):
         level_xyz = out[f"cld_xyz{3 - j}"]
         grid = grids[stride]
-        out[f"r2p_up_nei_idx{j}"] = knn_indices(grid, level_xyz, k)
-        out[f"p2r_up_nei_idx{j}"] = knn_indices(level_xyz, grid, 1)
+        out[f"r2p_up_nei_idx{j}"] = knn(grid, level_xyz, k)
+        out[f"p2r_up_nei_idx{j}"] = knn(level_xyz, grid, 1)
     if not batched:
         out = {key: value[0] for key, value in out.items()}
     return {key: value.contiguous() for key, value in out.items()}

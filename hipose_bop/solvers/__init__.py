@@ -10,6 +10,13 @@ from hipose_bop.solvers.baselines import (
     solve_kabsch,
     solve_ransac,
 )
+from hipose_bop.solvers.compare import (
+    SolverComparison,
+    compare_solvers,
+    objects_from_dataset,
+    simulate_dataset_predictions,
+    write_comparison,
+)
 from hipose_bop.solvers.hierarchical import (
     HierarchicalConfig,
     kabsch_reference,
@@ -18,6 +25,15 @@ from hipose_bop.solvers.hierarchical import (
 )
 from hipose_bop.solvers.prediction import Prediction, PredictionFileError, load_predictions, save_predictions
 from hipose_bop.solvers.result import LevelStats, SolverResult
+from hipose_bop.solvers.simulate import (
+    PRESETS,
+    SimulationConfig,
+    SimulationObject,
+    calibrate_error_scale,
+    get_preset,
+    simulate_prediction,
+    simulation_object_from_arrays,
+)
 from hipose_bop.solvers.variants import (
     VARIANT_PRESETS,
     SolverObject,
@@ -29,6 +45,18 @@ from hipose_bop.solvers.variants import (
 )
 
 __all__ = [
+    "PRESETS",
+    "SimulationConfig",
+    "SimulationObject",
+    "SolverComparison",
+    "calibrate_error_scale",
+    "compare_solvers",
+    "get_preset",
+    "objects_from_dataset",
+    "simulate_dataset_predictions",
+    "simulate_prediction",
+    "simulation_object_from_arrays",
+    "write_comparison",
     "HierarchicalConfig",
     "IcpConfig",
     "LevelStats",

@@ -51,13 +51,13 @@ class RansacConfig:
 @dataclass(frozen=True)
 class IcpConfig:
     """ICP post-step: model points (sampled encoding vertices, mm) against the observed points
-    inside the predicted mask. ``method`` is 'point_to_point' or 'point_to_plane' (normals of the
-    observed cloud from ``normal_knn`` neighbours)."""
+    inside the predicted mask. ``method`` is 'point_to_point' or 'point_to_plane' (model normals
+    from ``normal_knn`` neighbours)."""
 
     method: str = "point_to_point"
     max_distance_mm: float = 10.0
     iterations: int = 30
-    n_model_points: int = 2000
+    n_model_points: int = 5000
     normal_knn: int = 20
     seed: int = 0
     mask_threshold: float = 0.5
@@ -190,9 +190,14 @@ def refine_icp(
     model_points_mm: ArrayLike,
     config: IcpConfig = IcpConfig(),
 ) -> SolverResult:
-    """Refine any solver's pose with Open3D ICP (source = model points, target = observed points
-    inside the predicted mask, all in mm). A failed input stays failed; an ICP that does not
-    converge to a finite pose keeps the input pose."""
+    """Refine any solver's pose with Open3D ICP between the model points (mm, model frame) and the
+    observed points inside the predicted mask (mm, camera frame).
+
+    The observed (partial) cloud is registered onto the full model and the result inverted: every
+    observed point has a true match on the model, whereas model points on the hidden side would
+    drag a model-to-scene ICP off. Point-to-plane uses model normals from ``normal_knn`` neighbours.
+    A failed input stays failed; an ICP without a finite pose keeps the input pose.
+    """
     import open3d as o3d
 
     if not result.success:
@@ -210,24 +215,25 @@ def refine_icp(
         rng = np.random.default_rng(config.seed)
         model = model[rng.choice(model.shape[0], config.n_model_points, replace=False)]
     reg = o3d.pipelines.registration
-    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model))
-    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed))
+    scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed))
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model))
     if config.method == "point_to_plane":
         target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(config.normal_knn))
         estimation = reg.TransformationEstimationPointToPlane()
     else:
         estimation = reg.TransformationEstimationPointToPoint(False)
     icp = reg.registration_icp(
-        source,
+        scene,
         target,
         float(config.max_distance_mm),
-        rt_to_matrix(result.R, result.t_mm),
+        np.linalg.inv(rt_to_matrix(result.R, result.t_mm)),
         estimation,
         reg.ICPConvergenceCriteria(max_iteration=int(config.iterations)),
     )
-    T = np.asarray(icp.transformation)
-    if not np.isfinite(T).all() or icp.fitness == 0.0:
+    T_scene_to_model = np.asarray(icp.transformation)
+    if not np.isfinite(T_scene_to_model).all() or icp.fitness == 0.0:
         return result
+    T = np.linalg.inv(T_scene_to_model)
     diagnostics = dict(result.diagnostics)
     diagnostics.update(
         icp_fitness=float(icp.fitness),

@@ -1,9 +1,11 @@
 """Side-by-side comparison of solver variants on the same predictions (paper Tab. 1 / Tab. 2 style).
 
 Metrics per variant: ADD(-S) recall at 0.1 d (ADD for non-symmetric objects, ADI for symmetric
-ones, over the object's model points), median rotation / translation error, median and p95 solver
-time per instance (wall time of the whole solve call). A failed solve counts as a miss with infinite error. The per-iteration table
-averages the hierarchical solver's ``precision_fit`` per level over instances with GT.
+ones, over the object's model points, computed by ``hipose_bop.metrics``), median rotation error
+(against the GT rotation projected onto SO(3)) and translation error, median and p95 time per
+instance (wall time of the whole solve call). A failed solve counts as a miss with infinite error.
+The per-iteration table averages the hierarchical solver's ``precision_fit`` per level over
+instances with GT.
 """
 
 from __future__ import annotations
@@ -16,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
+from hipose_bop import metrics
 from hipose_bop.data.io import atomic_write
 from hipose_bop.geometry import rotation_angle_deg
 from hipose_bop.solvers.prediction import Prediction
@@ -46,16 +48,14 @@ __all__ = [
 ]
 
 
-def add_error_mm(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, pts_mm: NDArray) -> float:
-    """ADD: mean distance (mm) between model points (M, 3) under the estimated and the GT pose."""
-    return float(np.linalg.norm(pts_mm @ (R_e - R_g).T + (t_e - t_g), axis=1).mean())
+def add_error_mm(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, pts_mm) -> float:
+    """ADD (mm) of ``hipose_bop.metrics`` (bop_toolkit ``pose_error.add``); pts (M, 3) or a PointModel."""
+    return metrics.add(R_e, t_e, R_g, t_g, pts_mm)
 
 
-def adi_error_mm(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, pts_mm: NDArray) -> float:
-    """ADI (ADD-S): mean distance (mm) from each estimated model point to the closest GT one."""
-    gt = pts_mm @ R_g.T + t_g
-    dist, _ = cKDTree(gt).query(pts_mm @ R_e.T + t_e)
-    return float(dist.mean())
+def adi_error_mm(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, pts_mm) -> float:
+    """ADI / ADD-S (mm) of ``hipose_bop.metrics`` (bop_toolkit ``pose_error.adi``)."""
+    return metrics.adi(R_e, t_e, R_g, t_g, pts_mm)
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,14 @@ class SolverComparison:
         return buf.getvalue()
 
 
+def _nearest_rotation(R: NDArray) -> NDArray:
+    """Closest rotation (SVD) to a GT matrix: real BOP GT is slightly non-orthonormal (det up to
+    1.003), which pushes trace(R_e R_g^T) above 3 and hides rotation errors below about 1 deg."""
+    U, _, Vt = np.linalg.svd(np.asarray(R, dtype=np.float64))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
 def _percentile_or_inf(values: list[float], q: float) -> float:
     """Percentile that keeps failures (inf) as inf instead of the NaN of inf - inf interpolation."""
     if not values:
@@ -159,6 +167,9 @@ def compare_solvers(
             raise ValueError(f"compare_solvers: no SolverObject for obj_id {p.obj_id} (prediction {i})")
         if obj.model_points_mm is None or not np.isfinite(obj.diameter_mm):
             raise ValueError(f"compare_solvers: SolverObject {p.obj_id} needs model_points_mm and diameter_mm")
+    # One PointModel per object: its hull and KD-tree are reused by every ADI evaluation.
+    point_models = {obj_id: metrics.as_point_model(obj.model_points_mm) for obj_id, obj in objects.items()
+                    if obj.model_points_mm is not None and obj_id in {p.obj_id for p in predictions}}
     rows, precision_rows = [], []
     for variant in tqdm(parsed, desc="solver variants", disable=not progress):
         ok_count, hits, rot, trans, times, level_prec, final_prec = 0, 0, [], [], [], [], []
@@ -173,9 +184,9 @@ def compare_solvers(
                 continue
             ok_count += 1
             error_fn = adi_error_mm if obj.symmetric else add_error_mm
-            err = error_fn(result.R, result.t_mm, p.R_gt, p.t_gt_mm, obj.model_points_mm)
+            err = error_fn(result.R, result.t_mm, p.R_gt, p.t_gt_mm, point_models[p.obj_id])
             hits += err < 0.1 * obj.diameter_mm
-            rot.append(float(rotation_angle_deg(result.R, p.R_gt)))
+            rot.append(float(rotation_angle_deg(result.R, _nearest_rotation(p.R_gt))))
             trans.append(float(np.linalg.norm(result.t_mm - p.t_gt_mm)))
             if result.levels is not None and len(result.levels.precision_fit):
                 level_prec.append(result.levels.precision_fit)

@@ -42,6 +42,7 @@ __all__ = [
     "solve_hierarchical_arrays",
     "solve_reference",
     "gt_inliers_from_codes",
+    "percentile_linear",
 ]
 
 _MIN_POINTS = 4  # the original fails for <= 4 points
@@ -62,6 +63,9 @@ class HierarchicalConfig:
         cumulative: improvement (not in the original): each level's Kabsch uses only the points
             never marked as outliers so far (paper Eq. 3 read cumulatively) instead of the last keep.
         gt_tolerance_mm: a correspondence is true when within this distance of GT (paper Tab. 2).
+        exact_distances: True computes ||R q + t - x|| as the original does; False uses the
+            equivalent ||q - R^T (x - t)|| (one transform per point instead of per region member,
+            about 2x faster distances, same maths, different last-bit rounding).
     """
 
     initial_bit: int = 10
@@ -71,6 +75,7 @@ class HierarchicalConfig:
     mask_threshold: float = 0.5
     cumulative: bool = False
     gt_tolerance_mm: float = 10.0
+    exact_distances: bool = True
 
     def __post_init__(self) -> None:
         if not 0 <= self.initial_bit <= N_BITS:
@@ -88,19 +93,56 @@ def kabsch_reference(
 
     A, B: (M, 3) float64, M >= 1. Reflections are fixed by negating the last row of Vt (as in the
     original), which differs from ``geometry.kabsch``'s diag(1, 1, det) only in rounding.
+    Centroids are ``sum / M``, which is exactly what ``np.mean`` computes, without its overhead;
+    the sign of det(R) comes from the 3x3 cofactor formula (|det R| = 1, so the sign is robust).
     """
-    centroid_a = np.mean(A, axis=0)
-    centroid_b = np.mean(B, axis=0)
+    count = A.shape[0]
+    centroid_a = A.sum(axis=0) / count
+    centroid_b = B.sum(axis=0) / count
     AA = A - centroid_a
     BB = B - centroid_b
     H = np.dot(AA.T, BB)
     U, S, Vt = np.linalg.svd(H)
     R = np.dot(Vt.T, U.T)
-    if np.linalg.det(R) < 0:
+    if _det3(R) < 0:
         Vt[2, :] *= -1
         R = np.dot(Vt.T, U.T)
     t = centroid_b - np.dot(R, centroid_a)
     return R, t, S
+
+
+def _det3(M: NDArray[np.float64]) -> float:
+    return float(
+        M[0, 0] * (M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1])
+        - M[0, 1] * (M[1, 0] * M[2, 2] - M[1, 2] * M[2, 0])
+        + M[0, 2] * (M[1, 0] * M[2, 1] - M[1, 1] * M[2, 0])
+    )
+
+
+def percentile_linear(values: NDArray[np.float64], pct: float) -> float:
+    """``np.percentile(values, pct)`` (method 'linear') for a 1-D float64 array, bit for bit, with
+    one partition and none of the generic overhead (numpy's own formula: virtual index
+    (n - 1) q, floor/next indices, lerp with the t >= 0.5 branch). NaN input gives NaN. The tests
+    check it against ``np.percentile`` bit for bit, so a numpy change would be caught."""
+    n = values.shape[0]
+    q = np.true_divide(pct, 100)
+    virtual = (n - 1) * q
+    previous = int(np.floor(virtual))
+    gamma = virtual - previous
+    previous = min(max(previous, 0), n - 1)
+    following = min(previous + 1, n - 1)
+    if virtual < 0:
+        previous = following = 0
+        gamma = 0.0
+    elif virtual >= n - 1:
+        previous = following = n - 1
+        gamma = 0.0
+    part = np.partition(values, (previous, following))
+    if np.isnan(values).any():
+        return float("nan")
+    a, b = part[previous], part[following]
+    diff = b - a
+    return float(b - diff * (1 - gamma)) if gamma >= 0.5 else float(a + diff * gamma)
 
 
 def hard_codes_from_probs(code_prob: NDArray[np.floating], bit_threshold: float = 0.5) -> NDArray[np.int64]:
@@ -136,29 +178,85 @@ def gt_inliers_from_codes(
     return np.nan_to_num(err, nan=np.inf) < tolerance_mm
 
 
+_CHUNK_ELEMENTS = 1 << 20  # bounds the (P, width) work arrays to 8 MB (coarse initial bits)
+
+
+def _chunked(groups: list[tuple[int, int, int]]) -> list[tuple[int, int, int]]:
+    """Split (length, start, stop) slices so that rows x region width stays under _CHUNK_ELEMENTS."""
+    out = []
+    for length, lo, hi in groups:
+        rows = max(1, _CHUNK_ELEMENTS >> (N_BITS - length))
+        out += [(length, a, min(a + rows, hi)) for a in range(lo, hi, rows)]
+    return out
+
+
 def _region_min_distance(
     R: NDArray[np.float64],
     t: NDArray[np.float64],
-    X: NDArray[np.float64],
-    lengths: NDArray[np.int64],
-    prefixes: NDArray[np.int64],
+    X_sorted: NDArray[np.float64],
+    prefixes_sorted: NDArray[np.int64],
+    groups: list[tuple[int, int, int]],
     tables: RegionTables,
 ) -> NDArray[np.float64]:
-    """min over the members q of each point's region of ||R q + t - X_p|| (N,), in mm.
+    """min over the members q of each point's region of ||R q + t - X_p|| (P,), in mm.
 
-    Points are grouped by prefix length so each group gathers a dense (P, 2^(16-len), 3) block;
-    the original pads every region to 2^(15-n) rows by repeating row 0, which leaves the min unchanged.
+    Points come sorted by trust depth, so every prefix length is one contiguous slice
+    ``groups = [(length, start, stop), ...]``; each slice gathers dense (P_l, 2^(16-len)) blocks per
+    coordinate. The original pads every region to 2^(15-n) rows by repeating row 0, which leaves the
+    min unchanged. The arithmetic is (((R0 gx + R1 gy) + R2 gz) + t) - x per coordinate, in place,
+    and the sqrt is taken after the min (sqrt is monotonic and correctly rounded: same bits).
     """
-    d = np.empty(X.shape[0])
-    for length in np.unique(lengths):
-        sel = np.flatnonzero(lengths == length)
-        G = tables.members_at(int(length))[prefixes[sel]]
-        gx, gy, gz = G[..., 0], G[..., 1], G[..., 2]
-        Xs = X[sel]
-        dx = R[0, 0] * gx + R[0, 1] * gy + R[0, 2] * gz + t[0] - Xs[:, 0:1]
-        dy = R[1, 0] * gx + R[1, 1] * gy + R[1, 2] * gz + t[1] - Xs[:, 1:2]
-        dz = R[2, 0] * gx + R[2, 1] * gy + R[2, 2] * gz + t[2] - Xs[:, 2:3]
-        d[sel] = np.sqrt(dx * dx + dy * dy + dz * dz).min(axis=1)
+    d = np.empty(X_sorted.shape[0])
+    for length, lo, hi in _chunked(groups):
+        width = 1 << (N_BITS - length)
+        idx = (prefixes_sorted[lo:hi] * width)[:, None] + np.arange(width)
+        planes = tables.filled_planar_mm[length]
+        g = [planes[a].take(idx) for a in range(3)]
+        total = None
+        tmp = np.empty_like(g[0])
+        for row in range(3):
+            acc = np.multiply(g[0], R[row, 0])
+            np.multiply(g[1], R[row, 1], out=tmp)
+            acc += tmp
+            np.multiply(g[2], R[row, 2], out=tmp)
+            acc += tmp
+            acc += t[row]
+            acc -= X_sorted[lo:hi, row : row + 1]
+            acc *= acc
+            if total is None:
+                total = acc
+            else:
+                total += acc
+        d[lo:hi] = np.sqrt(total.min(axis=1))
+    return d
+
+
+def _region_min_distance_fast(
+    R: NDArray[np.float64],
+    t: NDArray[np.float64],
+    X_sorted: NDArray[np.float64],
+    prefixes_sorted: NDArray[np.int64],
+    groups: list[tuple[int, int, int]],
+    tables: RegionTables,
+) -> NDArray[np.float64]:
+    """Same distances as ``_region_min_distance`` via the model frame: rotations preserve norms,
+    so ||R q + t - x|| = ||q - R^T (x - t)||; the observed points are moved once, not every member."""
+    Y = (X_sorted - t) @ R  # rows: R^T (x - t)
+    d = np.empty(X_sorted.shape[0])
+    for length, lo, hi in _chunked(groups):
+        width = 1 << (N_BITS - length)
+        idx = (prefixes_sorted[lo:hi] * width)[:, None] + np.arange(width)
+        planes = tables.filled_planar_mm[length]
+        total = None
+        for row in range(3):
+            diff = planes[row].take(idx)
+            diff -= Y[lo:hi, row : row + 1]
+            diff *= diff
+            if total is None:
+                total = diff
+            else:
+                total += diff
+        d[lo:hi] = np.sqrt(total.min(axis=1))
     return d
 
 
@@ -216,6 +314,12 @@ def solve_hierarchical_arrays(
         n_levels = 0  # "directly use the 16th bit": one Kabsch on every point-to-point correspondence
     k = trust_depth_from_probs(pc, min(n, N_BITS - 1), config.trust_band)
 
+    # Sorting by trust depth makes every prefix-length group a contiguous slice at every level
+    # (length = min(k + 1 + i, 16) is monotone in k); Kabsch and thresholds keep the input order.
+    order = np.argsort(k, kind="stable")
+    k_sorted = k[order]
+    X_sorted = X[order]
+    codes_sorted = codes[order]
     keep = np.ones(n_valid, dtype=bool)
     survivors = np.ones(n_valid, dtype=bool)
     stats = {key: np.zeros(n_levels, dtype=np.int64) for key in ("prefix_bits", "n_fit", "n_kept", "n_survivors")}
@@ -226,19 +330,25 @@ def solve_hierarchical_arrays(
     S = np.zeros(3)
     fit = keep
     for i in range(n_levels):
-        lengths = np.minimum(k + 1 + i, N_BITS)
-        prefixes = codes >> (N_BITS - lengths)
-        centers = tables.centers_mm[(np.int64(1) << lengths) + prefixes]
         fit = survivors if (config.cumulative and i > 0) else keep
         if not fit.any():
             return failure_result(n_input, f"every point pruned before level {i}", n_foreground=n_valid)
-        R, t, S = kabsch_reference(centers[fit], X[fit])
-        d = _region_min_distance(R, t, X, lengths, prefixes, tables)
-        threshold = np.mean(d) if config.use_mean else np.percentile(d, config.percentile)
+        lengths_fit = np.minimum(k[fit] + 1 + i, N_BITS)
+        heap_rows = (np.int64(1) << lengths_fit) + (codes[fit] >> (N_BITS - lengths_fit))
+        centers_fit = tables.centers_mm.take(heap_rows, axis=0)
+        R, t, S = kabsch_reference(centers_fit, X[fit])
+        lengths_sorted = np.minimum(k_sorted + 1 + i, N_BITS)
+        bounds = np.searchsorted(lengths_sorted, np.arange(N_BITS + 2))
+        groups = [(b, int(bounds[b]), int(bounds[b + 1])) for b in range(N_BITS + 1) if bounds[b + 1] > bounds[b]]
+        prefixes_sorted = codes_sorted >> (N_BITS - lengths_sorted)
+        d = np.empty(n_valid)
+        distance_fn = _region_min_distance if config.exact_distances else _region_min_distance_fast
+        d[order] = distance_fn(R, t, X_sorted, prefixes_sorted, groups, tables)
+        threshold = np.mean(d) if config.use_mean else percentile_linear(d, config.percentile)
         keep = d < threshold
         flags = keep | (k > n + i) if n + i < N_BITS else keep
         survivors = survivors & flags
-        stats["prefix_bits"][i] = lengths.min()
+        stats["prefix_bits"][i] = lengths_sorted[0]
         stats["n_fit"][i] = fit.sum()
         stats["n_kept"][i] = keep.sum()
         stats["n_survivors"][i] = survivors.sum()
@@ -308,7 +418,7 @@ def solve_reference(
     if tables is None:
         tables = build_region_tables(code_points_mm)
     config = HierarchicalConfig(
-        initial_bit=region_bit, percentile=percentile, use_mean=use_mean, trust_band=trust_band
+        initial_bit=region_bit, percentile=percentile, use_mean=use_mean, trust_band=trust_band, exact_distances=True
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)

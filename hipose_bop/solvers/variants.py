@@ -6,6 +6,7 @@ Names:
     hipose, A2        the paper's default (identical settings to the reference)
     B0 B1 B2          trust band 0.08 / 0.06 / 0.04;  C0: mean instead of median
     bit5 ... bit16    initial bit (region_bit) 5..16; bit16 = one Kabsch on the 16-bit points
+    hipose_fast       hipose with model-frame distances (same maths, last-bit rounding differs)
     hipose_cumulative improvement: each level fits only never-pruned points
     A0, A0w           plain / confidence-weighted Kabsch on all foreground correspondences
     A1                Open3D RANSAC + Kabsch, 10 points x 1000 iterations, 20 mm
@@ -76,7 +77,9 @@ VARIANT_PRESETS: dict[str, list[str]] = {
     "bit_sweep": [f"bit{b}" for b in range(5, 17)],
     "ransac_grid": [f"A1_n{n}_it{it}" for it in (500, 1000, 1500) for n in (4, 6, 8, 10, 20, 30)],
     "icp": ["hipose", "hipose+icp", "hipose+icp_plane", "A1", "A1+icp"],
-    "default": ["hipose_reference", "hipose", "hipose_cumulative", "A0", "A0w", "A1", "C0", "B0", "hipose+icp"],
+    "default": [
+        "hipose_reference", "hipose", "hipose_fast", "hipose_cumulative", "A0", "A0w", "A1", "C0", "B0", "hipose+icp",
+    ],
 }
 
 
@@ -95,6 +98,8 @@ def get_variant(name: str, seed: int = 0) -> SolverVariant:
         variant = SolverVariant(name, "hierarchical", HierarchicalConfig(trust_band=_TRUST_BANDS[base]))
     elif base == "C0":
         variant = SolverVariant(name, "hierarchical", HierarchicalConfig(use_mean=True))
+    elif base == "hipose_fast":
+        variant = SolverVariant(name, "hierarchical", HierarchicalConfig(exact_distances=False))
     elif base == "hipose_cumulative":
         variant = SolverVariant(name, "hierarchical", HierarchicalConfig(cumulative=True))
     elif bit_match and 5 <= int(bit_match.group(1)) <= 16:
@@ -111,7 +116,7 @@ def get_variant(name: str, seed: int = 0) -> SolverVariant:
     else:
         raise ValueError(
             f"unknown solver variant {name!r}; expected hipose_reference, hipose, A0, A0w, A1, A1_n<N>_it<IT>, "
-            "A2, B0-B2, C0, bit5-bit16, hipose_cumulative, optionally with +icp or +icp_plane"
+            "A2, B0-B2, C0, bit5-bit16, hipose_fast, hipose_cumulative, optionally with +icp or +icp_plane"
         )
     return replace(variant, icp=icp)
 

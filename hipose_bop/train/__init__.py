@@ -14,6 +14,7 @@ from hipose_bop.train.config import (
     preset_names,
 )
 from hipose_bop.train.dataset import BopFrameSource, CropDataset, InstanceRecord, split_train_val
+from hipose_bop.train.export import TrainedNetwork, load_trained_network
 from hipose_bop.train.loop import train
 
 __all__ = [
@@ -27,9 +28,11 @@ __all__ = [
     "OptimConfig",
     "ScheduleConfig",
     "TrainConfig",
+    "TrainedNetwork",
     "latest_checkpoint",
     "load_checkpoint",
     "load_config",
+    "load_trained_network",
     "preset_names",
     "save_checkpoint",
     "split_train_val",

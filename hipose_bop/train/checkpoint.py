@@ -36,7 +36,7 @@ CHECKPOINT_KEYS = ("model_state_dict", "optimizer_state_dict", "step", "rng", "m
 def rng_state_to_dict() -> dict[str, Any]:
     """Current python / numpy (legacy global) / torch / CUDA RNG states in weights_only-safe form."""
     py = random.getstate()
-    np_state = np.random.get_state(legacy=True)
+    np_state = np.random.get_state(legacy=True)  # noqa: NPY002 (the legacy global RNG is what we save)
     out: dict[str, Any] = {
         "python": [py[0], list(py[1]), py[2]],
         "numpy": {
@@ -58,7 +58,7 @@ def dict_to_rng_state(state: dict[str, Any]) -> None:
     py = state["python"]
     random.setstate((int(py[0]), tuple(int(v) for v in py[1]), py[2]))
     n = state["numpy"]
-    np.random.set_state(
+    np.random.set_state(  # noqa: NPY002 (restores the legacy global RNG)
         (n["kind"], n["key"].numpy().astype(np.uint32), int(n["pos"]), int(n["has_gauss"]), float(n["cached_gaussian"]))
     )
     torch.set_rng_state(state["torch"])

@@ -159,10 +159,13 @@ class LoggingConfig:
 
 @dataclass
 class TrainConfig:
-    """The whole training run; ``device``: "auto" (CUDA if present), "cpu" or "cuda[:i]"."""
+    """The whole training run; ``device``: "auto" (CUDA if present), "cpu" or "cuda[:i]";
+    ``torch_threads``: intra-op CPU threads of the training process (None = torch's default;
+    1 is much faster on a small shared CPU, see the demo preset)."""
 
     name: str = "hipose"
     device: str = "auto"
+    torch_threads: int | None = None
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossConfig = field(default_factory=LossConfig)

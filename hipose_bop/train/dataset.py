@@ -159,7 +159,9 @@ class CropDataset(Dataset):
         length: int | None = None,
     ) -> None:
         if not records:
-            raise ValueError(f"no training instances (dataset '{config.name}', split '{config.split}', objects {list(obj_ids)})")
+            raise ValueError(
+                f"no training instances (dataset '{config.name}', split '{config.split}', objects {list(obj_ids)})"
+            )
         self.source = source
         self.records = list(records)
         self.config = config

@@ -106,7 +106,7 @@ def distributed_from_env(env: dict[str, str] | None = None) -> DistInfo:
 
 
 def resolve_device(name: str, dist: DistInfo) -> torch.device:
-    """"auto" -> cuda:<local_rank> if CUDA is present else cpu; otherwise ``torch.device(name)``."""
+    """ "auto" -> cuda:<local_rank> if CUDA is present else cpu; otherwise ``torch.device(name)``."""
     if name == "auto":
         return torch.device(f"cuda:{dist.local_rank}") if torch.cuda.is_available() else torch.device("cpu")
     device = torch.device(name)
@@ -136,7 +136,9 @@ def _network_inputs(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return {k: v for k, v in batch.items() if k not in TARGET_KEYS}
 
 
-def batch_to_loss(model: nn.Module, batch: dict[str, torch.Tensor], config: TrainConfig, n_objects: int) -> tuple[LossTerms, torch.Tensor, torch.Tensor]:
+def batch_to_loss(
+    model: nn.Module, batch: dict[str, torch.Tensor], config: TrainConfig, n_objects: int
+) -> tuple[LossTerms, torch.Tensor, torch.Tensor]:
     """Forward + loss. Returns (terms, mask_logit (B, 1, N), code_logit (B, 16, N))."""
     out = model(_network_inputs(batch))
     logits = out["logits"] if isinstance(out, dict) and "logits" in out else out
@@ -144,8 +146,13 @@ def batch_to_loss(model: nn.Module, batch: dict[str, torch.Tensor], config: Trai
         logits = select_object_outputs(logits, batch["obj_index"], 17)
     mask_logit, code_logit = split_head_output(logits, batch["code_gt"].shape[1])
     terms = hipose_loss(
-        mask_logit, code_logit, batch["mask_gt"], batch["code_gt"],
-        kind=config.loss.kind, alpha=config.loss.alpha, code_mask=config.loss.code_mask,  # type: ignore[arg-type]
+        mask_logit,
+        code_logit,
+        batch["mask_gt"],
+        batch["code_gt"],
+        kind=config.loss.kind,
+        alpha=config.loss.alpha,
+        code_mask=config.loss.code_mask,  # type: ignore[arg-type]
     )
     return terms, mask_logit, code_logit
 
@@ -241,7 +248,7 @@ def run_dir_for(config: TrainConfig) -> Path:
 
 def _seed_everything(seed: int) -> None:
     random.seed(seed)
-    np.random.seed(seed % 2**32)
+    np.random.seed(seed % 2**32)  # noqa: NPY002 (third-party code may use the global RNG)
     torch.manual_seed(seed)
 
 
@@ -288,6 +295,8 @@ def train_objects(
     """Train one network on ``obj_ids`` into :func:`run_dir_for` (config); returns that folder."""
     dist = distributed_from_env()
     device = resolve_device(config.device, dist)
+    if config.torch_threads is not None:
+        torch.set_num_threads(config.torch_threads)
     if dist.enabled and not torch.distributed.is_initialized():
         backend = "nccl" if device.type == "cuda" else "gloo"
         torch.distributed.init_process_group(backend=backend)
@@ -343,8 +352,22 @@ def train_objects(
         run_dir.mkdir(parents=True, exist_ok=True)
         save_config(config, run_dir / "config.yaml")
         resume_step = start_step if resume else None
-        train_log = _CsvLog(run_dir / "train.csv", ["step", "loss", "loss_mask", "loss_code", "lr", "samples_per_s"], resume_step) if config.logging.csv else None
-        val_log = _CsvLog(run_dir / "val.csv", ["step", "loss", "loss_mask", "loss_code", "mask_acc", "bit_acc", "code_acc"], resume_step) if config.logging.csv else None
+        train_log = (
+            _CsvLog(
+                run_dir / "train.csv", ["step", "loss", "loss_mask", "loss_code", "lr", "samples_per_s"], resume_step
+            )
+            if config.logging.csv
+            else None
+        )
+        val_log = (
+            _CsvLog(
+                run_dir / "val.csv",
+                ["step", "loss", "loss_mask", "loss_code", "mask_acc", "bit_acc", "code_acc"],
+                resume_step,
+            )
+            if config.logging.csv
+            else None
+        )
         if config.logging.tensorboard:
             from torch.utils.tensorboard import SummaryWriter
 
@@ -355,9 +378,16 @@ def train_objects(
         # A private generator keeps the DataLoader from drawing on torch's global RNG (dropout),
         # which would make a resumed run differ from an uninterrupted one.
         return DataLoader(
-            dataset, batch_size=batch_size, sampler=sampler, num_workers=workers, collate_fn=collate_samples,
-            drop_last=True, pin_memory=device.type == "cuda", persistent_workers=False,
-            generator=torch.Generator().manual_seed(sched.seed), prefetch_factor=2 if workers else None,
+            dataset,
+            batch_size=batch_size,
+            sampler=sampler,
+            num_workers=workers,
+            collate_fn=collate_samples,
+            drop_last=True,
+            pin_memory=device.type == "cuda",
+            persistent_workers=False,
+            generator=torch.Generator().manual_seed(sched.seed),
+            prefetch_factor=2 if workers else None,
         )
 
     def save(step: int) -> None:
@@ -376,9 +406,13 @@ def train_objects(
         if not val_records or not dist.is_main:
             return
         n_val = min(len(val_records), config.dataset.val_max_samples)
-        val_set = CropDataset(source, val_records, config.dataset, obj_ids, False, sched.seed, builder, n_bits, length=n_val)
+        val_set = CropDataset(
+            source, val_records, config.dataset, obj_ids, False, sched.seed, builder, n_bits, length=n_val
+        )
         val_batch = min(local_batch, n_val)
-        metrics = evaluate(model, loader_for(val_set, range(n_val), val_batch), config, n_objects, device, sched.val_batches)
+        metrics = evaluate(
+            model, loader_for(val_set, range(n_val), val_batch), config, n_objects, device, sched.val_batches
+        )
         if val_log is not None:
             val_log.write({"step": step, **metrics})
         if writer is not None:
@@ -386,8 +420,13 @@ def train_objects(
                 writer.add_scalar(f"val/{key}", value, step)
 
     sampler = StepSampler(start_step, sched.iterations, local_batch, dist.rank, dist.world_size)
-    bar = tqdm(total=sched.iterations, initial=start_step, disable=not (dist.is_main and config.logging.progress),
-               desc=run_dir.name, dynamic_ncols=True)
+    bar = tqdm(
+        total=sched.iterations,
+        initial=start_step,
+        disable=not (dist.is_main and config.logging.progress),
+        desc=run_dir.name,
+        dynamic_ncols=True,
+    )
     model.train()
     step = start_step
     t_last, n_last = time.perf_counter(), 0
@@ -401,8 +440,14 @@ def train_objects(
                 now = time.perf_counter()
                 speed = n_last / max(now - t_last, 1e-9)
                 t_last, n_last = now, 0
-                row = {"step": step, "loss": float(terms.total), "loss_mask": float(terms.mask),
-                       "loss_code": float(terms.code), "lr": optimizer.param_groups[0]["lr"], "samples_per_s": speed}
+                row = {
+                    "step": step,
+                    "loss": float(terms.total),
+                    "loss_mask": float(terms.mask),
+                    "loss_code": float(terms.code),
+                    "lr": optimizer.param_groups[0]["lr"],
+                    "samples_per_s": speed,
+                }
                 if train_log is not None:
                     train_log.write(row)
                 if writer is not None:

@@ -250,3 +250,18 @@ def test_config_from_yaml_and_mapping(tmp_path):
         DemoConfig.from_yaml(bad)
     with pytest.raises(ValueError, match="not found"):
         DemoConfig.from_yaml(tmp_path / "missing.yaml")
+
+
+def test_validate_recomputation_catches_a_wrong_pose(demo_root, tmp_path):
+    copy = tmp_path / "demo"
+    shutil.copytree(demo_root / "demo", copy)
+    path = copy / "test" / "000000" / "scene_gt.json"
+    gt = json.loads(path.read_text())
+    gt["1"][0]["cam_t_m2c"][0] += 30.0  # move one instance 30 mm sideways
+    from hipose_bop.data.io import save_json_atomic
+
+    save_json_atomic(path, {int(k): v for k, v in gt.items()})
+    problems = validate_demo_dataset(tmp_path)
+    assert any(p.startswith("test/000000/000001 gt 0: stored GT info") for p in problems)
+    assert any(p.startswith("test/000000/000001 gt 0: stored masks differ") for p in problems)
+    assert not any("train_pbr" in p for p in problems)

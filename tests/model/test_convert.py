@@ -19,9 +19,12 @@ from hipose_bop.model import (
     read_key_list,
     save_original_checkpoint,
 )
-from hipose_bop.model.convert import original_to_ours, tied_key_groups
+from hipose_bop.model.convert import detect_preset, original_to_ours, tied_key_groups
 
-TIED = [("cnn_up_stages.2.0.0.weight", "cnn_up_stages.3.1.0.weight"), ("cnn_up_stages.2.0.0.bias", "cnn_up_stages.3.1.0.bias")]
+TIED = [
+    ("cnn_up_stages.2.0.0.weight", "cnn_up_stages.3.1.0.weight"),
+    ("cnn_up_stages.2.0.0.bias", "cnn_up_stages.3.1.0.bias"),
+]
 
 
 def _synthetic_original_state(keys: dict[str, tuple[int, ...]], seed: int = 0) -> dict[str, torch.Tensor]:
@@ -169,3 +172,14 @@ def test_bad_checkpoint_gives_clear_error(tmp_path: Path, network_cache, content
 def test_missing_file(tmp_path: Path, network_cache) -> None:
     with pytest.raises(FileNotFoundError, match="no such file"):
         load_original_checkpoint(network_cache("demo"), tmp_path / "nope.pth")
+
+
+def test_detect_preset_from_key_lists(key_list_path) -> None:
+    for preset in ("convnext_base", "convnext_large"):
+        keys = read_key_list(key_list_path(preset))
+        layout = {"model_state_dict": {"module." + k: torch.empty(s, device="meta") for k, s in keys.items()}}
+        assert detect_preset(layout) == preset
+    bad = {k: torch.empty(s, device="meta") for k, s in read_key_list(key_list_path("convnext_base")).items()}
+    bad["prediction_head.3.conv.bias"] = torch.empty(5, device="meta")
+    with pytest.raises(CheckpointError, match="closest is 'convnext_base'"):
+        detect_preset(bad)

@@ -116,6 +116,8 @@ def test_inputs_are_validated(network_cache) -> None:
         net(dict(good, rgb=good["rgb"][:, :, :60, :60]))
     with pytest.raises(ValueError, match="cld_rgb_nrm"):
         net(dict(good, cld_rgb_nrm=good["cld_rgb_nrm"][:, :6]))
+    with pytest.raises(ValueError, match="cld_xyz1.*float32"):
+        net(dict(good, cld_xyz1=good["cld_xyz1"].double()))
 
 
 def test_original_layer_details(network_cache) -> None:
@@ -150,3 +152,26 @@ def test_bad_config_is_rejected() -> None:
         get_preset("resnet34")
     with pytest.raises(ValueError, match="ConvNeXt"):
         get_preset("demo", backbone="resnet34")
+
+
+def test_real_lmo_crop_through_the_input_pipeline(lmo_frame_root: Path, network_cache) -> None:
+    # Integration with the input pipeline (hipose_bop.model.inputs, another module): a real LM-O crop.
+    import functools
+
+    import numpy as np
+
+    inputs_mod = pytest.importorskip("hipose_bop.model.inputs")
+    from hipose_bop.data import BopDataset
+    from hipose_bop.model import build_point_indices
+
+    ds = BopDataset(lmo_frame_root, "lmo")
+    crop = inputs_mod.frame_to_crop_inputs(
+        ds.rgb("test", 2, 3), ds.depth_mm("test", 2, 3), ds.camera("test", 2, 3).K, (200, 150, 120, 120),
+        np.random.default_rng(0),
+    )
+    net = network_cache("demo")
+    sample = inputs_mod.crop_inputs_to_network_dict(crop, functools.partial(build_point_indices, config=net.config))
+    with torch.inference_mode():
+        out = net({k: v.unsqueeze(0) for k, v in sample.items()})
+    assert out["logits"].shape == (1, 17, 2730)
+    assert torch.isfinite(out["logits"]).all()

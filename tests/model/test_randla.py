@@ -72,28 +72,33 @@ def _reference_indices(xyz_map: np.ndarray, choose: np.ndarray, k: int) -> dict[
 
 
 # ---------------------------------------------------------------------------------------- knn
-def test_knn_known_answer() -> None:
+@pytest.mark.parametrize("backend", ["torch", "kdtree", "auto"])
+def test_knn_known_answer(backend: str) -> None:
     support = torch.tensor([[0.0, 0, 0], [1, 0, 0], [3, 0, 0], [10, 0, 0]])
     query = torch.tensor([[0.9, 0, 0], [9.0, 0, 0]])
-    idx = knn_indices(support, query, 2)
+    idx = knn_indices(support, query, 2, backend=backend)
     assert idx.dtype == torch.int64
     assert idx.tolist() == [[1, 0], [3, 2]]
+    assert knn_indices(support, query, 1, backend=backend).tolist() == [[1], [3]]
 
 
-def test_knn_matches_kdtree_and_batches() -> None:
+@pytest.mark.parametrize("backend", ["torch", "kdtree"])
+def test_knn_matches_kdtree_and_batches(backend: str) -> None:
     gen = torch.Generator().manual_seed(0)
     support = torch.rand(2, 300, 3, generator=gen, dtype=torch.float64)
     query = torch.rand(2, 50, 3, generator=gen, dtype=torch.float64)
-    idx = knn_indices(support, query, 16)
+    idx = knn_indices(support, query, 16, backend=backend)
     assert idx.shape == (2, 50, 16)
     for b in range(2):
         _, ref = cKDTree(support[b].numpy()).query(query[b].numpy(), k=16)
         np.testing.assert_array_equal(idx[b].numpy(), ref)
 
 
-def test_knn_rejects_k_larger_than_support() -> None:
+def test_knn_rejects_bad_arguments() -> None:
     with pytest.raises(ValueError, match="exceeds"):
         knn_indices(torch.zeros(3, 3), torch.zeros(1, 3), 4)
+    with pytest.raises(ValueError, match="backend"):
+        knn_indices(torch.zeros(3, 3), torch.zeros(1, 3), 1, backend="nanoflann")
 
 
 # ------------------------------------------------------------------------------------ gathers
@@ -118,11 +123,12 @@ def test_xyz_map_to_grid_takes_top_left_samples() -> None:
 
 
 # -------------------------------------------------------------------------------- index build
-def test_build_point_indices_matches_original_loop() -> None:
+@pytest.mark.parametrize("backend", ["torch", "kdtree"])
+def test_build_point_indices_matches_original_loop(backend: str) -> None:
     side, n = 64, 1024
     xyz_map = _xyz_map(side, seed=1)
     choose = _choose(xyz_map, n, seed=2)
-    ours = build_point_indices(torch.from_numpy(xyz_map), torch.from_numpy(choose), CFG)
+    ours = build_point_indices(torch.from_numpy(xyz_map), torch.from_numpy(choose), CFG, backend=backend)
     ref = _reference_indices(xyz_map, choose, CFG.rndla_k)
     assert set(ours) == set(ref)
     shapes = point_index_shapes(CFG, n_points=n, crop_size=side)
@@ -140,7 +146,7 @@ def test_build_point_indices_with_invalid_pixels_gives_same_distances() -> None:
     side, n = 64, 1024
     xyz_map = _xyz_map(side, seed=3, invalid_fraction=0.3)
     choose = _choose(xyz_map, n, seed=4)
-    ours = build_point_indices(torch.from_numpy(xyz_map), torch.from_numpy(choose), CFG)
+    ours = build_point_indices(torch.from_numpy(xyz_map), torch.from_numpy(choose), CFG, backend="torch")
     ref = _reference_indices(xyz_map, choose, CFG.rndla_k)
     grid4 = xyz_map[::4, ::4].reshape(-1, 3)
     sub = xyz_map.reshape(-1, 3)[choose][: n // 4]
@@ -155,10 +161,10 @@ def test_build_point_indices_batch_equals_single_and_dtype() -> None:
     maps = [_xyz_map(side, seed=s) for s in (5, 6)]
     chooses = [_choose(m, n, seed=s) for m, s in zip(maps, (7, 8))]
     batched = build_point_indices(
-        torch.from_numpy(np.stack(maps)).float(), torch.from_numpy(np.stack(chooses)).unsqueeze(1), CFG
+        torch.from_numpy(np.stack(maps)).float(), torch.from_numpy(np.stack(chooses)).unsqueeze(1), CFG, "torch"
     )
     for b in range(2):
-        single = build_point_indices(torch.from_numpy(maps[b]).float(), torch.from_numpy(chooses[b]), CFG)
+        single = build_point_indices(torch.from_numpy(maps[b]).float(), torch.from_numpy(chooses[b]), CFG, "kdtree")
         for key, value in single.items():
             assert torch.equal(batched[key][b], value), key
     assert batched["cld_xyz0"].dtype == torch.float32

@@ -52,7 +52,7 @@ def slow_solve(xyz_m, mask_prob, code_prob, code_points_mm, n=10, pct=50.0, mean
     S = [i for i in range(len(mask_prob)) if mask_prob[i] > 0.5]
     if len(S) <= 4:
         return np.eye(3), np.zeros(3), False
-    X, C16, K, P = [], [], [], []
+    X, C16, K = [], [], []
     for i in S:
         code = 0
         for j in range(16):

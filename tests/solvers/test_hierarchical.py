@@ -149,3 +149,12 @@ def test_bad_input_type(tables):
         from hipose_bop.encoding.tables import build_region_tables
 
         solve_hierarchical((np.zeros((5, 3)), np.zeros(5), np.zeros((5, 16))), build_region_tables(np.zeros((8, 3)), 3))
+
+
+def test_fast_distances_give_the_reference_pose(code_points, tables):
+    for seed in range(5):
+        xyz, mask, prob, _, _ = random_case(np.random.default_rng(700 + seed), code_points)
+        exact = solve("hipose", (xyz, mask, prob), SolverObject(1, tables))
+        fast = solve("hipose_fast", (xyz, mask, prob), SolverObject(1, tables))
+        # same maths, last-bit rounding differs: a point exactly at a threshold could flip, so compare poses
+        assert rotation_angle_deg(fast.R, exact.R) < 1e-3 and np.abs(fast.t_mm - exact.t_mm).max() < 1e-3

@@ -40,7 +40,9 @@ CASES = [
 
 
 @pytest.mark.parametrize("seed, n, region_bit, pct, use_mean, band, outliers", CASES)
-def test_bit_exact_against_slow_loop(seed, n, region_bit, pct, use_mean, band, outliers, code_points, tables, slow_dicts):
+def test_bit_exact_against_slow_loop(
+    seed, n, region_bit, pct, use_mean, band, outliers, code_points, tables, slow_dicts
+):
     rng = np.random.default_rng(seed)
     xyz, mask, prob, _, _ = random_case(rng, code_points, n=n, outlier_rate=outliers, near_half_rate=0.1)
     R, t, ok = solve_reference(xyz, mask, prob, code_points, region_bit, pct, use_mean, band, tables=tables)
@@ -158,3 +160,35 @@ def test_bit_exact_many_random_cases(seed, code_points, tables, slow_dicts):
     assert ok == ok_s
     if ok:
         assert np.array_equal(R, R_s) and np.array_equal(t, t_s)
+
+
+def test_percentile_linear_matches_numpy_bit_for_bit():
+    from hipose_bop.solvers.hierarchical import percentile_linear
+
+    rng = np.random.default_rng(15)
+    for _ in range(3000):
+        n = int(rng.integers(1, 80))
+        values = rng.normal(size=n) * float(rng.choice([1e-3, 1.0, 1e3]))
+        if rng.random() < 0.3:
+            values = np.round(values, 1)  # ties
+        pct = float(rng.choice([50.0, 30.0, 62.5, 0.0, 100.0, 99.9, rng.uniform(0, 100)]))
+        assert percentile_linear(values, pct) == np.percentile(values, pct)
+    assert np.isnan(percentile_linear(np.array([1.0, np.nan, 2.0]), 50.0))
+
+
+def test_chunked_distances_are_identical(monkeypatch, code_points, tables):
+    import hipose_bop.solvers.hierarchical as hierarchical
+
+    xyz, mask, prob, _, _ = random_case(np.random.default_rng(16), code_points, n=700)
+    whole = solve_reference(xyz, mask, prob, code_points, region_bit=8, tables=tables)
+    monkeypatch.setattr(hierarchical, "_CHUNK_ELEMENTS", 1000)  # forces many small chunks
+    chunked = solve_reference(xyz, mask, prob, code_points, region_bit=8, tables=tables)
+    assert np.array_equal(whole[0], chunked[0]) and np.array_equal(whole[1], chunked[1])
+
+
+@pytest.mark.slow
+def test_bit_exact_coarse_initial_bit(code_points, tables, slow_dicts):
+    xyz, mask, prob, _, _ = random_case(np.random.default_rng(17), code_points, n=80, near_half_rate=0.1)
+    R, t, ok = solve_reference(xyz, mask, prob, code_points, region_bit=5, tables=tables)
+    R_s, t_s, ok_s = slow_solve(xyz, mask, prob, code_points, n=5, dicts=slow_dicts(5))
+    assert ok and ok_s and np.array_equal(R, R_s) and np.array_equal(t, t_s)

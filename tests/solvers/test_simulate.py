@@ -122,5 +122,18 @@ def test_paper_lmo_calibration_on_real_frame(lmo_frame_root, can_encoding):
         sim = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, get_preset("paper_lmo"), seed)
         precisions.append(input_precision(sim.prediction, obj.code_points_mm))
     assert np.mean(precisions) == pytest.approx(0.661, abs=0.015)
-    clean = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, replace(get_preset("paper_lmo"), error_scale=0), 0)
+    no_errors = replace(get_preset("paper_lmo"), error_scale=0.0)
+    clean = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, no_errors, 0)
     assert input_precision(clean.prediction, obj.code_points_mm) > 0.9  # the real depth alone is good
+
+
+def test_pruning_beats_plain_kabsch_on_simulated_outliers(scene, sim_obj, tables):
+    points, is_object, R, t = scene
+    errors = {"hipose": [], "A0": []}
+    for seed in range(4):
+        p = simulate_prediction(points, is_object, R, t, sim_obj, get_preset("heavy"), seed).prediction
+        for name in errors:
+            result = solve(name, p, SolverObject(1, tables))
+            assert result.success
+            errors[name].append(np.linalg.norm(result.t_mm - t) + rotation_angle_deg(result.R, R))
+    assert np.median(errors["hipose"]) < 0.5 * np.median(errors["A0"])

@@ -17,7 +17,7 @@ def _small_table() -> np.ndarray:
 
 def test_smoke_shapes(tables, code_points):
     assert tables.centers_mm.shape == (2 << 16, 3)
-    assert tables.filled_mm.shape == (17, 65536, 3)
+    assert tables.filled_planar_mm.shape == (17, 3, 65536)
     assert tables.members_at(10).shape == (1024, 64, 3)
     assert tables.centers_at(16).shape == (65536, 3)
     # level 16: centre = the code point itself (NaN where empty)

@@ -10,6 +10,7 @@ also follows the model-frame direction, so the RGB carries the code information.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -68,22 +69,45 @@ def write_synthetic_bop(root: Path, n_images: int = 6, seed: int = 0) -> Path:
         save_png_atomic(scene / "mask_visib" / f"{im_id:06d}_000000.png", f["mask"].astype(np.uint8) * 255)
         save_png_atomic(scene / "mask" / f"{im_id:06d}_000000.png", f["mask"].astype(np.uint8) * 255)
         # The encoding layer's RGBA label format (background = -1).
-        save_code_label_png(ds / "train_pbr_GT" / "000000" / f"{im_id:06d}_000000.png", np.where(f["mask"], f["code"], -1))
+        save_code_label_png(
+            ds / "train_pbr_GT" / "000000" / f"{im_id:06d}_000000.png", np.where(f["mask"], f["code"], -1)
+        )
         ys, xs = np.nonzero(f["mask"])
         box = [int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1)]
         cams[str(im_id)] = {"cam_K": K.reshape(-1).tolist(), "depth_scale": 0.1}
         gts[str(im_id)] = [{"cam_R_m2c": Rs[im_id].reshape(-1).tolist(), "cam_t_m2c": t.tolist(), "obj_id": 1}]
         n = int(f["mask"].sum())
-        infos[str(im_id)] = [{"bbox_obj": box, "bbox_visib": box, "px_count_all": n, "px_count_valid": n,
-                              "px_count_visib": n, "visib_fract": 1.0}]
+        infos[str(im_id)] = [
+            {
+                "bbox_obj": box,
+                "bbox_visib": box,
+                "px_count_all": n,
+                "px_count_valid": n,
+                "px_count_visib": n,
+                "visib_fract": 1.0,
+            }
+        ]
     save_json_atomic(scene / "scene_camera.json", cams)
     save_json_atomic(scene / "scene_gt.json", gts)
     save_json_atomic(scene / "scene_gt_info.json", infos)
-    save_json_atomic(ds / "models" / "models_info.json", {"1": {"diameter": 2 * RADIUS_MM, "min_x": -RADIUS_MM, "min_y": -RADIUS_MM,
-                                                      "min_z": -RADIUS_MM, "size_x": 2 * RADIUS_MM,
-                                                      "size_y": 2 * RADIUS_MM, "size_z": 2 * RADIUS_MM}})
-    save_json_atomic(ds / "camera.json", {"cx": K[0, 2], "cy": K[1, 2], "fx": K[0, 0], "fy": K[1, 1],
-                                          "width": W, "height": H, "depth_scale": 0.1})
+    save_json_atomic(
+        ds / "models" / "models_info.json",
+        {
+            "1": {
+                "diameter": 2 * RADIUS_MM,
+                "min_x": -RADIUS_MM,
+                "min_y": -RADIUS_MM,
+                "min_z": -RADIUS_MM,
+                "size_x": 2 * RADIUS_MM,
+                "size_y": 2 * RADIUS_MM,
+                "size_z": 2 * RADIUS_MM,
+            }
+        },
+    )
+    save_json_atomic(
+        ds / "camera.json",
+        {"cx": K[0, 2], "cy": K[1, 2], "fx": K[0, 0], "fy": K[1, 1], "width": W, "height": H, "depth_scale": 0.1},
+    )
     return root
 
 
@@ -91,3 +115,15 @@ def write_synthetic_bop(root: Path, n_images: int = 6, seed: int = 0) -> Path:
 def synth_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """BOP datasets root with the synthetic dataset ``synth`` (6 training images)."""
     return write_synthetic_bop(tmp_path_factory.mktemp("bop"))
+
+
+@pytest.fixture(autouse=True)
+def _one_torch_thread() -> Iterator[None]:
+    """The tests run many tiny ops on a shared 2-core machine: one intra-op thread avoids the
+    oversubscription stalls of two (restored afterwards)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

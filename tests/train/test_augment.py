@@ -36,7 +36,8 @@ def test_depth_augmentation_keeps_invalid_pixels() -> None:
     assert 20.0 < np.abs(valid - 800).max() and abs(np.median(valid) - 800) < 10
     np.testing.assert_array_equal(augment_depth_megapose(depth, np.random.default_rng(1), p=0.0), depth)
     np.testing.assert_array_equal(
-        augment_depth_megapose(depth, np.random.default_rng(7), p=1.0), augment_depth_megapose(depth, np.random.default_rng(7), p=1.0)
+        augment_depth_megapose(depth, np.random.default_rng(7), p=1.0),
+        augment_depth_megapose(depth, np.random.default_rng(7), p=1.0),
     )
     with pytest.raises(ValueError, match=r"\(H, W\)"):
         augment_depth_megapose(np.zeros((3, 3, 1)), np.random.default_rng(0))

@@ -133,6 +133,7 @@ def test_real_lmo_frame_points_land_on_the_can(lmo_frame_root: Path) -> None:
     cv2.fillConvexPoly(silhouette, cv2.convexHull(uv.astype(np.int32)), 1)
     inputs = frame_to_crop_inputs(rgb, depth, K, YOLOX_BOX_CAN, np.random.default_rng(0), mask_visib=silhouette)
     assert inputs.cld_rgb_nrm.shape == (9, 2730) and inputs.cld_rgb_nrm.dtype == np.float32
+    assert inputs.square_box == (338, 204, 133, 133)  # int()-truncated, padded, squared (see above)
     inside = inputs.mask_gt > 0
     assert inside.sum() > 200
     pts_model = (inputs.xyz_m[inside] * 1000.0 - gt.t_mm) @ gt.R  # R^T (x_c - t)
@@ -174,7 +175,9 @@ def test_network_dict_batches_with_index_builder(lmo_frame_root: Path) -> None:
     code = np.full(depth.shape, 0xABCD, np.int64)
     samples = [
         crop_inputs_to_network_dict(
-            frame_to_crop_inputs(rgb, depth, K, YOLOX_BOX_CAN, np.random.default_rng(s), mask_visib=depth > 0, code_image=code),
+            frame_to_crop_inputs(
+                rgb, depth, K, YOLOX_BOX_CAN, np.random.default_rng(s), mask_visib=depth > 0, code_image=code
+            ),
             builder,
         )
         for s in range(2)

@@ -48,7 +48,9 @@ def test_sphere_normals_are_radial() -> None:
 
 def test_integer_input_and_far_depth() -> None:
     depth = np.full((30, 30), 1500, np.uint16)
-    np.testing.assert_array_equal(depth_mm_to_normals(depth, 300, 300), depth_mm_to_normals(depth.astype(np.float32), 300, 300))
+    np.testing.assert_array_equal(
+        depth_mm_to_normals(depth, 300, 300), depth_mm_to_normals(depth.astype(np.float32), 300, 300)
+    )
     assert np.all(depth_mm_to_normals(np.full((30, 30), 2500.0), 300, 300) == 0)  # >= max_depth_mm
 
 

@@ -20,19 +20,35 @@ from hipose_bop.train.dataset import (
     make_point_index_builder,
     split_train_val,
 )
+from hipose_bop.train.export import load_trained_network
 from hipose_bop.train.loop import build_model, distributed_from_env, train, train_step
 
 
 def small_config(root: Path, out_dir: Path, **schedule: int) -> TrainConfig:
     """The demo network shrunk to 64 px crops / 512 points so a CPU step takes about a second."""
-    sched = {"batch_size": 2, "iterations": 2, "checkpoint_every": 1, "val_every": 100, "val_batches": 1, "log_every": 1}
+    sched = {
+        "batch_size": 2,
+        "iterations": 2,
+        "checkpoint_every": 1,
+        "val_every": 100,
+        "val_batches": 1,
+        "log_every": 1,
+    }
     sched.update(schedule)
     return dict_to_config(
         {
             "name": "synth_test",
             "device": "cpu",
-            "dataset": {"root": str(root), "name": "synth", "obj_ids": [1], "crop_size": 64, "n_points": 512,
-                        "num_workers": 0, "val_fraction": 0.2, "val_max_samples": 2},
+            "dataset": {
+                "root": str(root),
+                "name": "synth",
+                "obj_ids": [1],
+                "crop_size": 64,
+                "n_points": 512,
+                "num_workers": 0,
+                "val_fraction": 0.2,
+                "val_max_samples": 2,
+            },
             "model": {"preset": "demo", "overrides": {"rndla_k": 8}},
             "optim": {"lr": 1e-3},
             "schedule": sched,
@@ -47,7 +63,9 @@ def test_dataset_samples_are_seeded_and_labelled(synth_root: Path, tmp_path: Pat
     records = source.instances()
     assert len(records) == 6 and all(r.obj_id == 1 for r in records)
     train_recs, val_recs = split_train_val(records, 0.2, seed=0)
-    assert len(val_recs) == 1 and not {(r.scene_id, r.im_id) for r in val_recs} & {(r.scene_id, r.im_id) for r in train_recs}
+    assert len(val_recs) == 1 and not {(r.scene_id, r.im_id) for r in val_recs} & {
+        (r.scene_id, r.im_id) for r in train_recs
+    }
     _, net_cfg = build_model(cfg, 1)
     ds = CropDataset(source, train_recs, cfg.dataset, [1], True, 0, make_point_index_builder(net_cfg))
     a, b, c = ds[5], ds[5], ds[6]
@@ -102,6 +120,25 @@ def test_one_step_lowers_the_loss_on_a_fixed_batch(synth_root: Path, tmp_path: P
     assert loss_now() < before
 
 
+def test_one_network_for_several_objects_reads_its_own_head(synth_root: Path, tmp_path: Path) -> None:
+    from hipose_bop.train.loop import batch_to_loss
+
+    cfg = small_config(synth_root, tmp_path)
+    torch.manual_seed(0)
+    model, net_cfg = build_model(cfg, 2)
+    source = BopFrameSource(cfg.dataset, [1])
+    ds = CropDataset(source, source.instances(), cfg.dataset, [1, 7], True, 0, make_point_index_builder(net_cfg))
+    batch = collate_samples([ds[0], ds[1]])
+    model.eval()
+    with torch.no_grad():
+        logits = model({k: v for k, v in batch.items() if k not in ("mask_gt", "code_gt", "obj_index")})["logits"]
+        terms, mask_logit, code_logit = batch_to_loss(model, batch, cfg, 2)
+    assert logits.shape == (2, 34, 512)  # 17 head channels per object
+    torch.testing.assert_close(mask_logit[:, 0], logits[:, 0])  # obj_index 0 = first block
+    torch.testing.assert_close(code_logit, logits[:, 1:17])
+    assert torch.isfinite(terms.total)
+
+
 def test_resume_is_bitwise_equal_to_an_uninterrupted_run(synth_root: Path, tmp_path: Path) -> None:
     full = train(small_config(synth_root, tmp_path / "full"))
     # "Killed" after step 1 (its checkpoint), then resumed for the last step.
@@ -120,6 +157,10 @@ def test_resume_is_bitwise_equal_to_an_uninterrupted_run(synth_root: Path, tmp_p
     full_rows = (full / "train.csv").read_text().strip().splitlines()
     assert rows[-1].split(",")[1] == full_rows[-1].split(",")[1]  # same loss at step 2
     assert (full / "val.csv").read_text().count("\n") == 2  # header + the validation at the end
+    net = load_trained_network(full / "model_final.pt")
+    assert net.obj_ids == [1] and net.crop_size == 64 and net.n_points == 512 and not net.model.training
+    with pytest.raises(ValueError, match="trained for objects"):
+        net.logits({}, 2)
 
 
 def test_checkpoint_rejects_foreign_files(tmp_path: Path) -> None:
@@ -153,8 +194,15 @@ def test_cli_train_print_config_and_errors(capsys: pytest.CaptureFixture[str]) -
 
 
 def _ddp_worker(rank: int, root: str, out: str, port: int) -> None:
-    os.environ.update({"RANK": str(rank), "WORLD_SIZE": "2", "LOCAL_RANK": str(rank),
-                       "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)})
+    os.environ.update(
+        {
+            "RANK": str(rank),
+            "WORLD_SIZE": "2",
+            "LOCAL_RANK": str(rank),
+            "MASTER_ADDR": "127.0.0.1",
+            "MASTER_PORT": str(port),
+        }
+    )
     torch.set_num_threads(1)
     train(small_config(Path(root), Path(out), iterations=2, batch_size=2))
     torch.distributed.destroy_process_group()

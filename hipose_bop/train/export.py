@@ -1,0 +1,81 @@
+"""Load a network trained by :func:`hipose_bop.train.train` for inference.
+
+``model_final.pt`` / ``step_*.pt`` hold ``model_state_dict`` and ``meta`` (training config,
+network config, objects). A network trained for several objects has 17 head channels per object;
+:meth:`TrainedNetwork.logits` returns the (B, 17, N) channels of the asked object, so inference code
+does not care which kind it got. Files are read with ``weights_only=True`` (untrusted input).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from hipose_bop.model.loss import select_object_outputs
+
+__all__ = ["TrainedNetwork", "load_trained_network"]
+
+
+@dataclass
+class TrainedNetwork:
+    """A trained HiPoseNet with what the input pipeline needs to feed it.
+
+    obj_ids: objects it was trained on (head block i = obj_ids[i]); crop_size, n_points,
+    padding and color_order: the input pipeline settings used in training.
+    """
+
+    model: nn.Module
+    net_config: Any
+    obj_ids: list[int]
+    crop_size: int
+    n_points: int
+    padding: float
+    color_order: str
+
+    def logits(self, inputs: dict[str, torch.Tensor], obj_id: int) -> torch.Tensor:
+        """Head logits (B, 1 + 16, N) of ``obj_id`` (channel 0 = mask, then bits MSB first)."""
+        if obj_id not in self.obj_ids:
+            raise ValueError(f"this network was trained for objects {self.obj_ids}, not {obj_id}")
+        out = self.model(inputs)
+        logits = out["logits"] if isinstance(out, dict) else out
+        if len(self.obj_ids) > 1:
+            index = torch.full((logits.shape[0],), self.obj_ids.index(obj_id), device=logits.device)
+            logits = select_object_outputs(logits, index, 17)
+        return logits
+
+
+def load_trained_network(path: str | Path, device: str | torch.device = "cpu") -> TrainedNetwork:
+    """Rebuild the network of a training checkpoint (``model_final.pt`` or ``step_*.pt``) in eval mode."""
+    from hipose_bop.model.network import HiPoseNet
+    from hipose_bop.model.presets import NetworkConfig
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: checkpoint not found")
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(data, dict) or "model_state_dict" not in data or "meta" not in data:
+        raise ValueError(f"{path}: not a hipose-bop training checkpoint (needs 'model_state_dict' and 'meta')")
+    meta = data["meta"]
+    if not isinstance(meta, dict) or not meta.get("net_config") or not meta.get("obj_ids"):
+        raise ValueError(f"{path}: 'meta' lacks 'net_config' / 'obj_ids'")
+    # The trained weights replace the backbone's pretrained ones: do not reopen that file.
+    net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
+    obj_ids = [int(o) for o in meta["obj_ids"]]
+    head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if len(obj_ids) > 1 else net_config
+    model = HiPoseNet(head)
+    model.load_state_dict(data["model_state_dict"])
+    model.to(device).eval()
+    ds_cfg = meta.get("config", {}).get("dataset", {})
+    return TrainedNetwork(
+        model=model,
+        net_config=net_config,
+        obj_ids=obj_ids,
+        crop_size=int(ds_cfg.get("crop_size", net_config.crop_size)),
+        n_points=int(ds_cfg.get("n_points", net_config.n_points)),
+        padding=float(ds_cfg.get("padding", 1.5)),
+        color_order=str(ds_cfg.get("color_order", "bgr")),
+    )
