@@ -191,11 +191,14 @@ def evaluate(
     model: nn.Module, loader: DataLoader, config: TrainConfig, n_objects: int, device: torch.device, max_batches: int
 ) -> dict[str, float]:
     """Validation metrics: loss terms, mask accuracy (threshold 0.5), bit accuracy over the bits of
-    the visible GT object points, and the share of those points with all 16 bits right."""
+    the visible GT object points (all bits, bit 0, bits 0-3), and the share of those points with
+    all bits right (``code_acc``). Chance level of the bit accuracies is 0.5."""
     was_training = model.training
     model.eval()
     sums = {"loss": 0.0, "loss_mask": 0.0, "loss_code": 0.0, "mask_acc": 0.0}
     bit_hits = bit_total = full_hits = 0.0
+    per_bit_hits: torch.Tensor | None = None  # (n_bits,) hits over visible points
+    n_vis = 0.0
     n_batches = 0
     for batch in loader:
         if n_batches >= max_batches:
@@ -212,6 +215,9 @@ def evaluate(
         bit_hits += float((right * vis).sum())
         bit_total += float(vis.sum()) * right.shape[1]
         full_hits += float((right.prod(dim=1, keepdim=True) * vis).sum())
+        hits = (right * vis).sum(dim=(0, 2)).cpu()
+        per_bit_hits = hits if per_bit_hits is None else per_bit_hits + hits
+        n_vis += float(vis.sum())
         n_batches += 1
     if was_training:
         model.train()
@@ -219,6 +225,9 @@ def evaluate(
     n_bits = float(batch["code_gt"].shape[1]) if n_batches else 1.0
     out["bit_acc"] = bit_hits / bit_total if bit_total else math.nan
     out["code_acc"] = full_hits * n_bits / bit_total if bit_total else math.nan
+    # The coarse bits matter most for the hierarchical solver: report bit 0 and bits 0-3 alone.
+    out["bit0_acc"] = float(per_bit_hits[0]) / n_vis if n_vis and per_bit_hits is not None else math.nan
+    out["bits0_3_acc"] = float(per_bit_hits[:4].mean()) / n_vis if n_vis and per_bit_hits is not None else math.nan
     return out
 
 
@@ -362,7 +371,17 @@ def train_objects(
         val_log = (
             _CsvLog(
                 run_dir / "val.csv",
-                ["step", "loss", "loss_mask", "loss_code", "mask_acc", "bit_acc", "code_acc"],
+                [
+                    "step",
+                    "loss",
+                    "loss_mask",
+                    "loss_code",
+                    "mask_acc",
+                    "bit_acc",
+                    "bit0_acc",
+                    "bits0_3_acc",
+                    "code_acc",
+                ],
                 resume_step,
             )
             if config.logging.csv

@@ -1,0 +1,107 @@
+"""Pipeline subcommands: predict, run, demo, reproduce-tables."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _run_config(args: argparse.Namespace, evaluate: bool):
+    from hipose_bop.pipeline import RunConfig
+
+    return RunConfig(
+        dataset_root=args.datasets_root, dataset=args.dataset, checkpoints=args.checkpoints, out_dir=args.out_dir,
+        detections=args.detections, split=args.split, solvers=tuple(args.solvers), method=args.method,
+        min_score=None if args.min_score < 0 else args.min_score, top_k=args.top_k,
+        only_targets=not args.all_images, gt_jitter_seed=args.gt_jitter_seed, seed=args.seed, device=args.device,
+        evaluate=evaluate, n_workers=args.workers,
+    )
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from hipose_bop.data import BopDataset
+    from hipose_bop.pipeline import load_networks, load_run_detections, predict_split
+
+    config = _run_config(args, evaluate=False)
+    dataset = BopDataset(config.dataset_root, config.dataset)
+    split = config.split or dataset.params.test_split
+    detections = load_run_detections(dataset, split, config)
+    networks = load_networks(config.checkpoints, device=config.device)
+    images = predict_split(dataset, split, detections, networks, config.out_dir, seed=config.seed,
+                           device=config.device)
+    n = sum(len(i.predictions) for i in images)
+    print(f"{n} predictions for {len(images)} images written under {Path(config.out_dir) / 'predictions'}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from hipose_bop.pipeline import run
+
+    summary = run(_run_config(args, evaluate=not args.no_eval))
+    for variant, path in summary.csv_paths.items():
+        scores = summary.scores.get(variant, {})
+        ar = scores.get("bop19_average_recall")
+        print(f"{variant}: {path}" + (f"  AR={ar:.4f}" if isinstance(ar, float) else ""))
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from hipose_bop.pipeline.demo import DemoRunConfig, run_demo
+
+    run_demo(DemoRunConfig(datasets_root=args.datasets_root, results_dir=args.results, reports_dir=args.reports,
+                           dataset_preset=args.dataset_preset, train_overrides=tuple(args.train_set), seed=args.seed,
+                           n_workers=args.workers))
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from hipose_bop.pipeline.reproduce import reproduce_tables
+
+    reproduce_tables(args.runs, datasets_root=args.datasets_root, results_dir=args.results, reports_dir=args.reports)
+    return 0
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--datasets-root", type=Path, required=True)
+    p.add_argument("--dataset", required=True)
+    p.add_argument("--split", default=None, help="default: the dataset's test split")
+    p.add_argument("--detections", default="gt", help="detection file (dict or COCO format) or 'gt' for oracle boxes")
+    p.add_argument("--checkpoints", type=Path, required=True, help="a model_final.pt or a folder of them")
+    p.add_argument("--out-dir", type=Path, required=True)
+    p.add_argument("--solvers", nargs="+", default=["hipose"], help="solver variants or presets (table1, icp, ...)")
+    p.add_argument("--method", default="hiposebop", help="method name in the CSV file names")
+    p.add_argument("--min-score", type=float, default=0.5, help="detection score threshold (<0: none)")
+    p.add_argument("--top-k", type=int, default=None, help="keep the k best detections per object and image")
+    p.add_argument("--all-images", action="store_true", help="not only the test_targets_bop19.json images")
+    p.add_argument("--gt-jitter-seed", type=int, default=None, help="jitter GT-oracle boxes with this seed")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--workers", type=int, default=None, help="evaluation worker processes")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("predict", help="run the network on every detection of a split (resumable)")
+    _add_run_arguments(p)
+    p.set_defaults(func=_predict)
+
+    p = subparsers.add_parser("run", help="predict + solve + write BOP CSVs + evaluate (resumable per image)")
+    _add_run_arguments(p)
+    p.add_argument("--no-eval", action="store_true", help="do not evaluate even if the split has GT")
+    p.set_defaults(func=_run)
+
+    p = subparsers.add_parser("demo", help="the whole toolkit end to end on the embedded demo dataset")
+    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    p.add_argument("--results", type=Path, default=Path("results/demo"))
+    p.add_argument("--reports", type=Path, default=Path("reports"))
+    p.add_argument("--dataset-preset", default="default")
+    p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the demo train preset")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None)
+    p.set_defaults(func=_demo)
+
+    p = subparsers.add_parser("reproduce-tables", help="re-run the declared runs and regenerate every paper table")
+    p.add_argument("--runs", type=Path, default=Path("benchmarks/runs.yaml"))
+    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    p.add_argument("--results", type=Path, default=Path("results"))
+    p.add_argument("--reports", type=Path, default=Path("reports"))
+    p.set_defaults(func=_reproduce)

@@ -1,0 +1,186 @@
+"""Prediction: detections + trained networks -> per-point network outputs, saved per image.
+
+For every test image and every kept detection: crop (padding 1.5, 256²) -> points, normals,
+neighbour indices -> network -> sigmoid -> :class:`hipose_bop.solvers.Prediction`. Each image's
+records go to ``<out>/predictions/<scene>_<im>.npz`` with a sidecar ``.json`` holding the image's
+detection time and the per-detection prediction times; a rerun skips images already done, so an
+interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from hipose_bop.data import BopDataset
+from hipose_bop.data.io import atomic_write, load_json
+from hipose_bop.detections import Detection, DetectionSet
+from hipose_bop.model.inputs import EmptyCropError, crop_inputs_to_network_dict, frame_to_crop_inputs
+from hipose_bop.solvers import Prediction, load_predictions, save_predictions
+from hipose_bop.train.dataset import make_point_index_builder
+from hipose_bop.train.export import TrainedNetwork, load_trained_network
+
+__all__ = [
+    "ImagePredictions",
+    "load_networks",
+    "predict_detection",
+    "predict_split",
+    "load_image_predictions",
+    "image_prediction_paths",
+]
+
+
+@dataclass(frozen=True)
+class ImagePredictions:
+    """Network outputs of one image, with the times the CSV needs (seconds)."""
+
+    scene_id: int
+    im_id: int
+    predictions: list[Prediction]
+    detection_time_s: float
+    predict_times_s: list[float]
+    skipped: int  # detections whose crop held no valid depth
+
+
+def load_networks(checkpoints: str | Path, device: str = "cpu") -> dict[int, TrainedNetwork]:
+    """Map object id -> trained network from a checkpoint file or a folder of them.
+
+    A folder is searched for ``**/model_final.pt``; a network trained on several objects serves
+    each of them; when two files claim one object, the later path (sorted) wins and is reported.
+    """
+    path = Path(checkpoints)
+    files = [path] if path.is_file() else sorted(path.rglob("model_final.pt"))
+    if not files:
+        raise FileNotFoundError(f"{path}: no checkpoint (expected a .pt file or a folder with */model_final.pt)")
+    networks: dict[int, TrainedNetwork] = {}
+    for file in files:
+        network = load_trained_network(file, device=device)
+        for obj_id in network.obj_ids:
+            networks[obj_id] = network
+    return networks
+
+
+def _builders(networks: Mapping[int, TrainedNetwork]) -> dict[int, object]:
+    # One index builder per distinct network (they differ only by their config).
+    cache: dict[int, object] = {}
+    return {obj_id: cache.setdefault(id(net), make_point_index_builder(net.net_config))
+            for obj_id, net in networks.items()}
+
+
+def predict_detection(
+    network: TrainedNetwork,
+    point_index_builder: object,
+    rgb: np.ndarray,
+    depth_mm: np.ndarray,
+    K: np.ndarray,
+    detection: Detection,
+    rng: np.random.Generator,
+    device: str = "cpu",
+) -> Prediction:
+    """Network outputs for one detection: points (N, 3) in m, mask_prob (N,), code_prob (N, 16)."""
+    inputs = frame_to_crop_inputs(rgb, depth_mm, K, detection.bbox_xywh, rng, padding=network.padding,
+                                  n_points=network.n_points, size=network.crop_size,
+                                  color_order=network.color_order)  # type: ignore[arg-type]
+    tensors = crop_inputs_to_network_dict(inputs, point_index_builder)
+    batch = {key: value.unsqueeze(0).to(device) for key, value in tensors.items()}
+    with torch.inference_mode():
+        logits = network.logits(batch, detection.obj_id)[0].float()
+    probs = torch.sigmoid(logits).cpu().numpy()
+    return Prediction(
+        xyz_m=inputs.xyz_m,
+        mask_prob=probs[0],
+        code_prob=np.ascontiguousarray(probs[1:].T),
+        obj_id=detection.obj_id,
+        scene_id=detection.scene_id,
+        im_id=detection.im_id,
+        box_xywh=np.asarray(detection.bbox_xywh, dtype=np.float64),
+        score=float(detection.score),
+    )
+
+
+def image_prediction_paths(out_dir: str | Path, scene_id: int, im_id: int) -> tuple[Path, Path]:
+    """(records .npz, sidecar .json) of one image under ``out_dir/predictions``."""
+    stem = Path(out_dir) / "predictions" / f"{scene_id:06d}_{im_id:06d}"
+    return stem.with_suffix(".npz"), stem.with_suffix(".json")
+
+
+def _save_image(out_dir: Path, item: ImagePredictions) -> None:
+    npz_path, json_path = image_prediction_paths(out_dir, item.scene_id, item.im_id)
+    if item.predictions:
+        save_predictions(npz_path, item.predictions)
+    # The sidecar is written last: its presence marks the image as done.
+    with atomic_write(json_path) as handle:
+        json.dump({"scene_id": item.scene_id, "im_id": item.im_id, "n_predictions": len(item.predictions),
+                   "detection_time_s": item.detection_time_s, "predict_times_s": item.predict_times_s,
+                   "skipped": item.skipped}, handle)
+
+
+def load_image_predictions(out_dir: str | Path, scene_id: int, im_id: int) -> ImagePredictions | None:
+    """The saved outputs of one image, or None if it was not predicted yet."""
+    npz_path, json_path = image_prediction_paths(out_dir, scene_id, im_id)
+    if not json_path.is_file():
+        return None
+    meta = load_json(json_path)
+    predictions = load_predictions(npz_path) if meta["n_predictions"] else []
+    if len(predictions) != meta["n_predictions"]:
+        raise ValueError(f"{npz_path}: holds {len(predictions)} records, its sidecar says {meta['n_predictions']}")
+    return ImagePredictions(scene_id, im_id, predictions, float(meta["detection_time_s"]),
+                            [float(t) for t in meta["predict_times_s"]], int(meta["skipped"]))
+
+
+def predict_split(
+    dataset: BopDataset,
+    split: str,
+    detections: DetectionSet,
+    networks: Mapping[int, TrainedNetwork],
+    out_dir: str | Path,
+    images: Iterable[tuple[int, int]] | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+) -> list[ImagePredictions]:
+    """Predict every detection of every image (default: the images of ``detections``) whose object
+    has a network; resumes from ``out_dir/predictions``. Returns all images' outputs, in order."""
+    from tqdm import tqdm
+
+    out_dir = Path(out_dir)
+    keys = sorted(set(images) if images is not None else set(detections.image_times_s) | set(detections.by_image()))
+    builders = _builders(networks)
+    by_image = detections.by_image()
+    results = []
+    for scene_id, im_id in tqdm(keys, desc="predict", unit="im", disable=not progress):
+        done = load_image_predictions(out_dir, scene_id, im_id)
+        if done is not None:
+            results.append(done)
+            continue
+        # Seeded per image so a resumed run samples the same points as an uninterrupted one.
+        rng = np.random.default_rng([seed, scene_id, im_id])
+        camera = dataset.camera(split, scene_id, im_id)
+        rgb = dataset.rgb(split, scene_id, im_id)
+        depth_mm = dataset.depth_mm(split, scene_id, im_id)
+        predictions, times, skipped = [], [], 0
+        for detection in by_image.get((scene_id, im_id), []):
+            network = networks.get(detection.obj_id)
+            if network is None:
+                continue
+            start = time.perf_counter()
+            try:
+                prediction = predict_detection(network, builders[detection.obj_id], rgb, depth_mm, camera.K,
+                                               detection, rng, device)
+            except EmptyCropError:
+                skipped += 1
+                continue
+            times.append(time.perf_counter() - start)
+            predictions.append(prediction)
+        det_time = float(detections.image_times_s.get((scene_id, im_id), 0.0))
+        item = ImagePredictions(scene_id, im_id, predictions, 0.0 if not np.isfinite(det_time) else det_time,
+                                times, skipped)
+        _save_image(out_dir, item)
+        results.append(item)
+    return results
