@@ -36,7 +36,8 @@ TAUS = np.arange(0.05, 0.51, 0.05)
 BOP_REF_MS = {"mssd_16": 5.69, "mspd_16": 14.56, "mssd_315": 99.4, "mspd_315": 190.9, "mssd_630": 208.6,
               "mspd_630": 393.7, "vsd_10tau_with_render": 38.0, "render_depth": 9.05, "add": 1.30,
               "adi": 46.9, "re": 0.008, "te": 0.002, "symmetries_630": 5.7}
-TARGET_MS = {"mssd_630": 10.0, "mspd_630": 20.0, "vsd_10tau_no_render": 10.0, "vsd_10tau_with_render": 10.0,
+TARGET_MS = {"mssd_630": 10.0, "mspd_630": 20.0, "mssd_630_can30k": 10.0, "mspd_630_can30k": 20.0,
+             "adi_can30k": 5.0, "vsd_10tau_no_render": 10.0, "vsd_10tau_with_render": 10.0,
              "adi": 5.0}
 
 
@@ -93,6 +94,14 @@ def run(repeats: int) -> dict[str, object]:
     for n, s in syms.items():
         rows[f"mssd_{n}"] = time_call(lambda s=s: mssd(R_e, t_e, R_g, t_g, model, s), repeats)
         rows[f"mspd_{n}"] = time_call(lambda s=s: mspd(R_e, t_e, R_g, t_g, K, model, s), repeats)
+    # A real, curved model: the LM-O can plus face centroids (~30k points, ~1.8k hull vertices).
+    can = trimesh.load(Path(__file__).resolve().parents[1] / "tests/data/lmo_real_frame/lmo/models_eval/obj_000005.ply",
+                       process=False)
+    can_pts = np.concatenate([np.asarray(can.vertices, float), np.asarray(can.triangles_center, float)[:8000]])
+    can_model = PointModel.from_points(can_pts)
+    rows["mssd_630_can30k"] = time_call(lambda: mssd(R_e, t_e, R_g, t_g, can_model, syms[630]), repeats)
+    rows["mspd_630_can30k"] = time_call(lambda: mspd(R_e, t_e, R_g, t_g, K, can_model, syms[630]), repeats)
+    rows["adi_can30k"] = time_call(lambda: adi(R_e, t_e, R_g, t_g, can_model), repeats)
     rows["symmetries_630"] = time_call(lambda: get_symmetry_transformations(
         {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}], "symmetries_discrete": [flip]}),
         repeats)
@@ -127,6 +136,19 @@ def run(repeats: int) -> dict[str, object]:
     except Exception as error:  # a machine without EGL still gets the geometric timings
         notes.append(f"VSD rows skipped: renderer unavailable ({error})")
 
+    try:  # whole BOP19 evaluation of the real LM-O frame (1 target, VSD renders included), no cache
+        from hipose_bop.eval import evaluate_bop19
+        from hipose_bop.results import load_bop19_csv, save_bop19_csv_atomic
+
+        data = Path(__file__).resolve().parents[1] / "tests" / "data"
+        ests = [e for e in load_bop19_csv(data / "lmo_test_gt_bop19.csv") if (e.scene_id, e.im_id) == (2, 3)]
+        with tempfile.TemporaryDirectory() as tmp:
+            csv = save_bop19_csv_atomic(Path(tmp) / "gt_lmo-test.csv", ests)
+            rows["evaluate_bop19_lmo_frame"] = time_call(
+                lambda: evaluate_bop19(csv, data / "lmo_real_frame", n_workers=1, progress=False), max(3, repeats // 4))
+    except Exception as error:
+        notes.append(f"whole-evaluation row skipped ({error})")
+
     table = []
     for name, (median, best) in rows.items():
         table.append({"call": name, "median_ms": round(median, 4), "min_ms": round(best, 4),
@@ -135,6 +157,7 @@ def run(repeats: int) -> dict[str, object]:
     return {
         "model": {"vertices": int(len(pts)), "faces": int(len(mesh.faces)), "hull_vertices": int(len(model.hull_idx)),
                   "diameter_mm": diameter},
+        "model_can30k": {"points": int(len(can_pts)), "hull_vertices": int(len(can_model.hull_idx))},
         "image": [640, 480],
         "repeats": repeats,
         "threads": 1,

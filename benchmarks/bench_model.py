@@ -47,7 +47,8 @@ def _median_ms(fn: Any, repeats: int, warmup: int = 1) -> tuple[float, list[floa
 
 
 def _job(
-    kind: str, preset: str, crop: int, threads: int | None, repeats: int, train_batch: int, queue: Any
+    kind: str, preset: str, crop: int, n_points: int, threads: int | None, repeats: int, train_batch: int,
+    queue: Any,
 ) -> None:
     import torch
 
@@ -56,14 +57,12 @@ def _job(
     if threads:
         torch.set_num_threads(threads)
     torch.manual_seed(0)
-    from hipose_bop.model import n_points_for_crop
-
     result: dict[str, Any] = {
-        "kind": kind, "preset": preset, "crop": crop, "n_points": n_points_for_crop(crop),
+        "kind": kind, "preset": preset, "crop": crop, "n_points": n_points,
         "threads": torch.get_num_threads(),
     }
     start = time.perf_counter()
-    net = build_network(preset, crop_size=crop, n_points=n_points_for_crop(crop))
+    net = build_network(preset, crop_size=crop, n_points=n_points)
     result["build_s"] = time.perf_counter() - start
     result["parameters"] = count_parameters(net)
     cfg = net.config
@@ -105,12 +104,19 @@ def _job(
     queue.put(result)
 
 
-def _run(kind: str, preset: str, args: argparse.Namespace, crop: int = 256) -> dict[str, Any]:
+def _run(kind: str, preset: str, args: argparse.Namespace, crop: int = 256, n_points: int = 2730) -> dict[str, Any]:
     ctx = mp.get_context("spawn")
     queue = ctx.Queue()
-    proc = ctx.Process(target=_job, args=(kind, preset, crop, args.threads, args.repeats, args.train_batch, queue))
+    job_args = (kind, preset, crop, n_points, args.threads, args.repeats, args.train_batch, queue)
+    proc = ctx.Process(target=_job, args=job_args)
     proc.start()
-    result = queue.get()
+    while True:  # a crashed job must not hang the benchmark
+        try:
+            result = queue.get(timeout=5.0)
+            break
+        except Exception:  # queue.Empty
+            if not proc.is_alive():
+                raise RuntimeError(f"benchmark job {kind}/{preset}@{crop} died (exit code {proc.exitcode})") from None
     proc.join()
     return result
 
@@ -126,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
 
     rows = [_run("forward", preset, args) for preset in args.presets]
     rows.append(_run("train", "demo", args))
-    # The demo can also run on 128x128 crops with 682 points (the pipeline sets crop_size/n_points).
-    rows.append(_run("forward", "demo", args, crop=128))
-    rows.append(_run("train", "demo", args, crop=128))
+    # A cheaper demo setting: 128x128 crops with 1024 points (the fewest 4 RandLA levels with k=16
+    # allow); the input pipeline sets crop_size / n_points.
+    rows.append(_run("forward", "demo", args, crop=128, n_points=1024))
+    rows.append(_run("train", "demo", args, crop=128, n_points=1024))
     report = {
         "benchmark": "bench_model",
         "machine": {

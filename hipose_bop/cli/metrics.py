@@ -14,7 +14,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else results.with_suffix("")
     cache = Path(args.cache_dir) if args.cache_dir else out / "cache"
     scores = evaluate_bop19(results, args.dataset_root, dataset=args.dataset, split=args.split,
-                            n_workers=args.workers, cache_dir=cache, progress=not args.quiet)
+                            n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device)
     path = write_scores(scores, out)
     print(json.dumps(scores.bop_json(), indent=1))
     for obj_id, row in scores.per_object.items():
@@ -69,6 +69,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cache-dir", default=None, help="error cache (default: OUT/cache)")
     p.add_argument("--literature", choices=("paper", "bop"), default=None,
                    help="also report ADD(-S) recall and AUC with this symmetric-object preset")
+    p.add_argument("--device", default=None, help="torch device for MSSD/MSPD ('cuda', 'auto'); default numpy")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_evaluate)
 

@@ -10,6 +10,7 @@ from hipose_bop.eval.bop19 import (
     score_error_tables,
     write_scores,
 )
+from hipose_bop.eval.literature import LiteratureResult, evaluate_literature
 from hipose_bop.eval.matching import (
     LocalizationScores,
     calc_localization_scores,
@@ -21,12 +22,14 @@ from hipose_bop.eval.matching import (
 __all__ = [
     "Bop19Config",
     "ErrorTables",
+    "LiteratureResult",
     "LocalizationScores",
     "Scores",
     "calc_localization_scores",
     "compute_error_tables",
     "default_renderer_factory",
     "evaluate_bop19",
+    "evaluate_literature",
     "match_group_multi_threshold",
     "match_poses",
     "score_error_tables",

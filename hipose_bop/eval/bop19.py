@@ -16,6 +16,7 @@ import json
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from hipose_bop.data import BopDataset
+from hipose_bop.metrics.batch import mspd_batch, mssd_batch, resolve_device
 from hipose_bop.metrics.pose_error import PointModel, mspd, mssd, overlapping_sphere_projections, vsd_from_depths
 from hipose_bop.metrics.symmetry import get_symmetry_transformations, symmetries_to_arrays
 from hipose_bop.results import PoseEstimate, estimates_to_image_times, load_bop19_csv, parse_result_filename
@@ -139,6 +141,7 @@ class _WorkerSetup:
     config: Bop19Config
     delta_mm: float
     renderer_factory: Callable[[int, int], Any] | None
+    device: str | None = None
 
 
 _STATE: dict[str, Any] = {}
@@ -229,11 +232,24 @@ def _image_errors(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, 
                 if np.linalg.norm(t_e - gt.t_mm) >= diameter:
                     row["mssd_mm"] = float("inf")
                 else:
-                    row["mssd_mm"] = mssd(R_e, t_e, gt.R, gt.t_mm, model["points"], model["syms"])
-                row["mspd_px"] = mspd(R_e, t_e, gt.R, gt.t_mm, K, model["points"], model["syms"])
+                    row["mssd_mm"] = _mssd(R_e, t_e, gt.R, gt.t_mm, model, setup.device)
+                row["mspd_px"] = _mspd(R_e, t_e, gt.R, gt.t_mm, K, model, setup.device)
                 rows.append(row)
     gt_rows = _gt_rows(job, gts, camera, K)
     return rows, gt_rows
+
+
+def _mssd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, model: dict[str, Any], device: str | None) -> float:
+    if device is None:
+        return mssd(R_e, t_e, R_g, t_g, model["points"], model["syms"])
+    return float(mssd_batch(R_e[None], t_e[None], R_g[None], t_g[None], model["points"], model["syms"], device)[0])
+
+
+def _mspd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, K: NDArray, model: dict[str, Any],
+          device: str | None) -> float:
+    if device is None:
+        return mspd(R_e, t_e, R_g, t_g, K, model["points"], model["syms"])
+    return float(mspd_batch(R_e[None], t_e[None], R_g[None], t_g[None], K, model["points"], model["syms"], device)[0])
 
 
 def _gt_rows(job: _ImageJob, gts: Sequence[Any], camera: Any, K: NDArray) -> list[dict[str, Any]]:
@@ -326,10 +342,13 @@ def compute_error_tables(
     cache_dir: str | os.PathLike[str] | None = None,
     renderer_factory: Callable[[int, int], Any] | None = None,
     progress: bool = True,
+    device: str | None = None,
 ) -> ErrorTables:
     """Stage 1: per-estimate VSD / MSSD / MSPD errors against every GT of the same object, for the
-    BOP19 targets only. n_workers: processes (None = all cores, 1 = in this process); cache_dir: where
-    the error tables are cached (keyed by the results file content and the parameters)."""
+    BOP19 targets only. n_workers: processes, one image per task (None = all cores, 1 = in this
+    process; more than one spawns interpreters, so scripts must call this under an
+    ``if __name__ == "__main__":`` guard); cache_dir: where the error tables are cached (keyed by the
+    results file content and the parameters)."""
     cfg = config or Bop19Config()
     results_csv = Path(results_csv)
     root = Path(dataset_root)
@@ -362,7 +381,7 @@ def compute_error_tables(
     inst_counts: dict[tuple[int, int], dict[int, int]] = {}
     for t in targets:
         inst_counts.setdefault((t.scene_id, t.im_id), {})[t.obj_id] = t.inst_count
-    setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory)
+    setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory, resolve_device(device))
 
     n_workers = (os.cpu_count() or 1) if n_workers is None else max(1, int(n_workers))
     n_workers = min(n_workers, len(jobs))  # spawning costs seconds per worker
@@ -383,10 +402,15 @@ def compute_error_tables(
             _STATE.clear()
             _STATE.update(saved)
     else:
-        # Fresh interpreters: GL contexts do not survive fork.
+        # Fresh interpreters (spawn): GL contexts do not survive fork. An executor, unlike mp.Pool, fails
+        # with BrokenProcessPool instead of hanging when a worker dies (e.g. a script calling this
+        # outside an `if __name__ == "__main__":` guard).
         ctx = mp.get_context("spawn")
-        with ctx.Pool(n_workers, initializer=_pool_init, initargs=(setup, inst_counts)) as pool:
-            for r, g in pool.imap_unordered(_worker_run, jobs, chunksize=1):
+        with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_pool_init,
+                                 initargs=(setup, inst_counts)) as pool:
+            futures = [pool.submit(_worker_run, job) for job in jobs]
+            for future in as_completed(futures):
+                r, g = future.result()
                 rows.extend(r)
                 gt_rows.extend(g)
                 bar.update(1)
@@ -575,11 +599,14 @@ def evaluate_bop19(
     renderer_factory: Callable[[int, int], Any] | None = None,
     config: Bop19Config | None = None,
     progress: bool = True,
+    device: str | None = None,
 ) -> Scores:
     """Full BOP19 evaluation of a results CSV: dataset from the file name (METHOD_DATASET-SPLIT.csv)
-    unless given; errors cached in ``cache_dir`` so re-scoring with other thresholds is instant."""
+    unless given; errors cached in ``cache_dir`` so re-scoring with other thresholds is instant.
+    device: None = numpy (pruned, fastest per CPU core), "cuda" / "cpu" = the torch brute-force MSSD
+    and MSPD (same values), "auto" = "cuda" when available."""
     tables = compute_error_tables(results_csv, dataset_root, dataset, split, config, n_workers, cache_dir,
-                                  renderer_factory, progress)
+                                  renderer_factory, progress, device)
     return score_error_tables(tables, config)
 
 

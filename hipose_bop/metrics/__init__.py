@@ -1,5 +1,14 @@
 """BOP pose errors, symmetry transformations and literature metrics (layer 4)."""
 
+from hipose_bop.metrics.batch import add_batch, adi_batch, mspd_batch, mssd_batch, re_batch, te_batch
+from hipose_bop.metrics.literature import (
+    SYMMETRIC_PRESETS,
+    ObjectTable,
+    add_recall_table,
+    auc_posecnn,
+    auc_table,
+    symmetric_obj_ids,
+)
 from hipose_bop.metrics.pose_error import (
     DepthRenderer,
     PointModel,
@@ -22,6 +31,18 @@ from hipose_bop.metrics.pose_error import (
 from hipose_bop.metrics.symmetry import get_symmetry_transformations, symmetries_to_arrays
 
 __all__ = [
+    "SYMMETRIC_PRESETS",
+    "ObjectTable",
+    "add_batch",
+    "add_recall_table",
+    "adi_batch",
+    "auc_posecnn",
+    "auc_table",
+    "mspd_batch",
+    "mssd_batch",
+    "re_batch",
+    "symmetric_obj_ids",
+    "te_batch",
     "DepthRenderer",
     "PointModel",
     "add",

@@ -104,6 +104,20 @@ class NetworkConfig:
             )
         if self.rndla_k < 1 or self.n_code_bits < 1:
             raise ValueError("NetworkConfig.rndla_k and n_code_bits must be >= 1")
+        # Every level searches rndla_k neighbours among its own points and among the stride-16 grid.
+        n3 = self.n_points
+        for ratio in self.sub_sampling_ratio[:3]:
+            n3 //= ratio
+        if n3 < self.rndla_k:
+            raise ValueError(
+                f"NetworkConfig.n_points={self.n_points} leaves {n3} points at level 3, fewer than "
+                f"rndla_k={self.rndla_k} neighbours (need n_points >= {self.rndla_k * 64} with ratios 4)"
+            )
+        if (self.crop_size // 16) ** 2 < self.rndla_k:
+            raise ValueError(
+                f"NetworkConfig.crop_size={self.crop_size}: the stride-16 grid has fewer than "
+                f"rndla_k={self.rndla_k} pixels"
+            )
         if self.backbone_weights is not None:
             object.__setattr__(self, "backbone_weights", Path(self.backbone_weights))
 

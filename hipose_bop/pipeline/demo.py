@@ -134,10 +134,12 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
     start = time.perf_counter()
     config.results_dir.mkdir(parents=True, exist_ok=True)
     dataset = _ensure_dataset(config)
-    from hipose_bop.encoding import encode_dataset
+    from hipose_bop.encoding import cache_code_labels, encode_dataset
 
     encode_dataset(dataset, seed=config.seed, progress=config.progress)
     _log("models encoded (models_codes/)")
+    written = cache_code_labels(dataset, "train_pbr", progress=config.progress)
+    _log(f"training code labels cached (train_pbr_GT/, {written} new)")
     checkpoint = _train(config, dataset)
     detections_path = _write_detections(config, dataset)
     run_config = RunConfig(dataset_root=dataset.root, dataset=dataset.name, checkpoints=checkpoint,

@@ -125,9 +125,13 @@ def _simulated_records(run: dict[str, Any], dataset: BopDataset, seed: int) -> l
                 precision = {p.variant: p for p in comparison.precision}
                 chosen = precision.get("A2") or next(iter(precision.values()), None)
                 if chosen is not None:
+                    # A row of its own: the measured curve reads side by side with the paper's.
+                    row, label = f"precision_{chosen.variant}", f"precision (%), {chosen.variant}"
                     for level, value in enumerate(chosen.per_level, start=1):
-                        records.append(_record(table, "precision", str(level), 100 * value, mode, data, run["id"]))
-                    records.append(_record(table, "precision", "final", 100 * chosen.final, mode, data, run["id"]))
+                        records.append(_record(table, row, str(level), 100 * value, mode, data, run["id"],
+                                               row_label=label))
+                    records.append(_record(table, row, "final", 100 * chosen.final, mode, data, run["id"],
+                                           row_label=label))
             elif table == "fig4_initial_bit":
                 for v in variants:
                     if v in by_variant and v.startswith("bit"):

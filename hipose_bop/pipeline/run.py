@@ -106,18 +106,10 @@ def run(config: RunConfig) -> RunSummary:
                                     cache_dir=out_dir / "eval_cache", progress=config.progress)
             score_dir = out_dir / "scores" / csv_path.stem
             write_scores(scores, score_dir)
-            summary.scores[variant] = _scores_to_dict(scores)
+            summary.scores[variant] = scores.bop_json()
     with atomic_write(out_dir / "run_summary.json") as handle:
         json.dump({"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()},
                    "csv_paths": {k: str(v) for k, v in summary.csv_paths.items()}, "scores": summary.scores,
                    "n_images": summary.n_images, "n_predictions": summary.n_predictions,
                    "failures": summary.failures}, handle, indent=2, default=str)
     return summary
-
-
-def _scores_to_dict(scores: Any) -> dict[str, Any]:
-    for attr in ("to_bop_dict", "to_dict", "bop19"):
-        if hasattr(scores, attr):
-            value = getattr(scores, attr)
-            return dict(value() if callable(value) else value)
-    return dict(vars(scores))

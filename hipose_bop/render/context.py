@@ -9,6 +9,7 @@ of the process shares this one; it is destroyed at interpreter exit (or by :func
 from __future__ import annotations
 
 import atexit
+import contextlib
 import os
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,6 +58,11 @@ def _create_context() -> GLContext:
             f"hipose_bop.render needs PYOPENGL_PLATFORM=egl (got {os.environ.get('PYOPENGL_PLATFORM')!r}); "
             "set it before importing OpenGL or pyrender"
         )
+    # torchvision's compiled ops segfault at import when they load after Mesa's EGL/llvmpipe
+    # context exists in the process (seen with torch 2.x + Mesa 22.3); loading them first is safe.
+    with contextlib.suppress(ImportError):
+        import torchvision.ops  # noqa: F401
+
     from OpenGL import GL
     from pyrender.platforms import egl
 

@@ -159,3 +159,42 @@ def test_rescore_errors_table_other_thresholds(tmp_path: Path, frame_rows: list[
                        n_workers=1, progress=False)
     loose = score_error_tables(s.tables, Bop19Config(mssd_ths=(10.0,), mspd_ths=(1000.0,), vsd_ths=(1.01,)))
     assert loose.ar == 1.0
+
+
+@pytest.mark.slow
+def test_demo_dataset_multi_instance_gt_scores_one(tmp_path: Path) -> None:
+    """A generated demo dataset (several instances per object, symmetric objects): GT as results
+    scores 1, a perturbed copy less, identically in-process and with 2 worker processes."""
+    from hipose_bop.data import BopDataset
+    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
+
+    generate_demo_dataset(tmp_path, DemoConfig.preset("tiny", instances_per_object=(1, 2),
+                                                      test_images_per_scene=3), progress=False)
+    ds = BopDataset(tmp_path, "demo")
+    rng = np.random.default_rng(0)
+    gt_rows, pert_rows = [], []
+    for s in ds.scene_ids("test"):
+        for i in ds.image_ids("test", s):
+            for g, info in zip(ds.gt("test", s, i), ds.gt_info("test", s, i)):
+                if info.visib_fract >= 0.1:
+                    gt_rows.append(PoseEstimate(s, i, g.obj_id, 1.0, g.R, g.t_mm, 1.0))
+                    pert_rows.append(PoseEstimate(s, i, g.obj_id, float(rng.random()), g.R,
+                                                  g.t_mm + rng.normal(size=3) * 8, 1.0))
+    assert any(t.inst_count > 1 for t in ds.targets_bop19())
+    s_gt = evaluate_bop19(_csv(tmp_path, "gt_demo-test.csv", gt_rows[::-1]), tmp_path, n_workers=1, progress=False)
+    assert s_gt.ar == 1.0
+    path = _csv(tmp_path, "pert_demo-test.csv", pert_rows)
+    one = evaluate_bop19(path, tmp_path, n_workers=1, progress=False)
+    two = evaluate_bop19(path, tmp_path, n_workers=2, progress=False)
+    assert 0.0 < one.ar < 1.0 and one.bop_json() == two.bop_json()
+
+
+def test_torch_device_path_gives_the_same_errors(tmp_path: Path, frame_rows: list[PoseEstimate],
+                                                 lmo_frame_root: Path) -> None:
+    gt = next(e for e in frame_rows if e.obj_id == 5)
+    path = _csv(tmp_path, "d_lmo-test.csv", [_perturbed(gt, 4.0, (5.0, 2.0, -3.0))])
+    ref = evaluate_bop19(path, lmo_frame_root, n_workers=1, progress=False)
+    dev = evaluate_bop19(path, lmo_frame_root, n_workers=1, progress=False, device="cpu")
+    for col in ("mssd_mm", "mspd_px"):
+        assert dev.tables.errors[col].iloc[0] == pytest.approx(ref.tables.errors[col].iloc[0], rel=1e-12)
+    assert dev.bop_json() == ref.bop_json()

@@ -271,3 +271,26 @@ def test_cus_with_duck_typed_renderer() -> None:
     assert cus(np.eye(3), t + [1000, 0, 0], np.eye(3), t, Kc, r, 1) == 1.0
     shifted = cus(np.eye(3), t + [20.0, 0, 0], np.eye(3), t, Kc, r, 1)  # half a square: IoU 1/3
     assert shifted == pytest.approx(1 - 50 / 150, abs=0.05)
+
+
+def test_vsd_with_the_real_renderer_on_the_lmo_frame(lmo_frame_root) -> None:
+    """VSD through hipose_bop.render on the real can frame: GT vs itself 0, a far pose 1."""
+    from hipose_bop.data import BopDataset
+    from hipose_bop.metrics import vsd
+    from hipose_bop.render import Renderer
+
+    ds = BopDataset(lmo_frame_root, "lmo")
+    mesh = ds.load_model(5)
+    gt = ds.gt("test", 2, 3)[1]
+    cam = ds.camera("test", 2, 3)
+    depth = ds.depth_mm("test", 2, 3)
+    r = Renderer(cam.width, cam.height)
+    r.add_object(5, mesh.vertices_mm, mesh.faces)
+    taus = np.arange(0.05, 0.51, 0.05)
+    d = ds.models_info()[5].diameter_mm
+    assert vsd(gt.R, gt.t_mm, gt.R, gt.t_mm, depth, cam.K, 15.0, taus, True, d, r, 5) == [0.0] * 10
+    far = vsd(gt.R, gt.t_mm + [250.0, 0, 0], gt.R, gt.t_mm, depth, cam.K, 15.0, taus, True, d, r, 5)
+    assert far == [1.0] * 10
+    near = np.array(vsd(gt.R, gt.t_mm + [0, 0, 10.0], gt.R, gt.t_mm, depth, cam.K, 15.0, taus, True, d, r, 5))
+    assert 0.0 < near[0] <= 1.0 and near[-1] < near[0]
+    assert cus(gt.R, gt.t_mm, gt.R, gt.t_mm, cam.K, r, 5) == 0.0

@@ -20,7 +20,7 @@ def test_presets_known_values() -> None:
 
 
 def test_overrides_and_round_trip(tmp_path: Path) -> None:
-    cfg = get_preset("demo", backbone_weights=str(tmp_path / "w.pth"), n_points=682, crop_size=128)
+    cfg = get_preset("demo", backbone_weights=str(tmp_path / "w.pth"), n_points=1024, crop_size=128)
     assert isinstance(cfg.backbone_weights, Path)
     again = NetworkConfig.from_dict(cfg.to_dict())
     assert again == cfg
@@ -32,6 +32,8 @@ def test_overrides_and_round_trip(tmp_path: Path) -> None:
     [
         ({"crop_size": 250}, "multiple of 16"),
         ({"n_points": 100}, "vanishes"),
+        ({"n_points": 682}, "fewer than"),
+        ({"crop_size": 48}, "stride-16 grid"),
         ({"rndla_d_out": (8, 16, 32)}, "4 entries"),
         ({"n_code_bits": 0}, ">= 1"),
     ],

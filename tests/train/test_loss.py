@@ -23,12 +23,12 @@ def test_bce_parity_values() -> None:
     mask_logit, code_logit, mask_gt, code_gt = _tensors()
     terms = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, kind="bce", alpha=3.0)
     s2 = 1 / (1 + math.exp(-2))
-    assert float(terms.mask) == pytest.approx(((1 - s2) + s2) / 2)
+    assert float(terms.mask.detach()) == pytest.approx(((1 - s2) + s2) / 2)
     # Point 1 is outside the predicted mask: its logits become 0 -> ln 2 each; mean over all 4.
     bce = lambda z, y: math.log(1 + math.exp(-z)) if y else math.log(1 + math.exp(z))  # noqa: E731
     expected_code = (bce(1.0, 1) + bce(-1.0, 1) + 2 * math.log(2)) / 4
-    assert float(terms.code) == pytest.approx(expected_code, rel=1e-6)
-    assert float(terms.total) == pytest.approx(float(terms.mask) + 3 * expected_code, rel=1e-6)
+    assert float(terms.code.detach()) == pytest.approx(expected_code, rel=1e-6)
+    assert float(terms.total.detach()) == pytest.approx(float(terms.mask.detach()) + 3 * expected_code, rel=1e-6)
     terms.total.backward()
     assert torch.all(code_logit.grad[0, :, 1] == 0)  # no gradient outside the predicted mask
     assert torch.all(code_logit.grad[0, :, 0] != 0)
@@ -39,11 +39,11 @@ def test_l1_paper_values_and_masks() -> None:
     sig = torch.sigmoid(code_logit.detach())[0]
     terms = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, kind="l1")
     expected = ((1 - sig[0, 0]) + (1 - sig[1, 0])) / 2  # only point 0 (in the predicted mask)
-    assert float(terms.code) == pytest.approx(float(expected), rel=1e-6)
+    assert float(terms.code.detach()) == pytest.approx(float(expected), rel=1e-6)
     all_pts = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, kind="l1", code_mask="gt")
-    assert float(all_pts.code) == pytest.approx(float((sig - code_gt[0]).abs().mean()), rel=1e-6)
+    assert float(all_pts.code.detach()) == pytest.approx(float((sig - code_gt[0]).abs().mean()), rel=1e-6)
     empty = hipose_loss(torch.full((1, 1, 2), -5.0), code_logit, mask_gt, code_gt, kind="l1")
-    assert float(empty.code) == 0.0
+    assert float(empty.code.detach()) == 0.0
 
 
 def test_bad_shapes_and_kinds() -> None:

@@ -1,0 +1,90 @@
+"""Real end-to-end smoke test of the default suite: a tiny generated BOP dataset -> encoding ->
+a few training steps of the demo network -> detection file -> prediction -> solvers -> BOP CSV
+that passes check-submission -> BOP19 evaluation. Nothing is mocked; sizes are tiny."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hipose_bop.cli import main as cli_main
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    from hipose_bop.data import BopDataset
+    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
+    from hipose_bop.detections import save_detections_dict_atomic
+    from hipose_bop.encoding import cache_code_labels, encode_dataset
+    from hipose_bop.pipeline import RunConfig, load_run_detections, run
+    from hipose_bop.train import load_config, train
+
+    root = tmp_path_factory.mktemp("e2e")
+    datasets = root / "datasets"
+    config = DemoConfig.preset("tiny", obj_ids=(1, 5), n_distractors=(0, 1), seed=3)
+    generate_demo_dataset(datasets, config, progress=False)
+    dataset = BopDataset(datasets, "demo")
+    encode_dataset(dataset, progress=False)
+    cache_code_labels(dataset, "train_pbr", progress=False)
+    train_config = load_config("demo", [
+        f"dataset.root={datasets}", "dataset.name=demo", f"logging.out_dir={root / 'train'}",
+        "schedule.iterations=2", "schedule.batch_size=2", "schedule.checkpoint_every=1", "schedule.val_every=2",
+        "schedule.val_batches=1", "dataset.num_workers=0", "logging.tensorboard=false", "logging.progress=false",
+        "dataset.val_fraction=0.0",
+    ])
+    run_dir = Path(train(train_config))
+    checkpoint = run_dir / "model_final.pt"
+    oracle = RunConfig(dataset_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
+                       detections="gt", gt_jitter_seed=0, min_score=None)
+    detections = load_run_detections(dataset, "test", oracle)
+    det_path = root / "dets.json"
+    save_detections_dict_atomic(det_path, detections)
+    summary = run(RunConfig(dataset_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
+                            detections=str(det_path), solvers=("A2", "A0"), min_score=0.5, n_workers=1,
+                            progress=False))
+    return {"root": root, "datasets": datasets, "summary": summary, "checkpoint": checkpoint,
+            "n_detections": len(detections)}
+
+
+def test_pipeline_writes_valid_submissions_and_scores(tiny_run: dict) -> None:
+    from hipose_bop.results import load_bop19_csv, validate_bop19_csv
+
+    summary = tiny_run["summary"]
+    assert tiny_run["n_detections"] > 0
+    assert summary.n_predictions == tiny_run["n_detections"]
+    assert set(summary.csv_paths) == {"A2", "A0"}
+    for variant, path in summary.csv_paths.items():
+        assert path.name == f"hiposebop-{variant}_demo-test.csv"
+        assert validate_bop19_csv(path) == []
+        estimates = load_bop19_csv(path)
+        by_image: dict[tuple[int, int], set[float]] = {}
+        for est in estimates:
+            by_image.setdefault((est.scene_id, est.im_id), set()).add(round(est.time_s, 6))
+            assert np.all(np.isfinite(est.R)) and est.time_s > 0
+        assert all(len(times) == 1 for times in by_image.values())  # one time per image (BOP rule)
+        scores = summary.scores[variant]
+        assert 0.0 <= scores["bop19_average_recall"] <= 1.0
+        assert scores["bop19_average_time_per_image"] > 0
+
+
+def test_rerun_resumes_from_saved_predictions(tiny_run: dict) -> None:
+    from hipose_bop.pipeline import load_image_predictions
+
+    pred_dir = tiny_run["root"] / "run"
+    files = sorted((pred_dir / "predictions").glob("*.json"))
+    assert files
+    scene_id, im_id = (int(v) for v in files[0].stem.split("_"))
+    first = load_image_predictions(pred_dir, scene_id, im_id)
+    assert first is not None and len(first.predict_times_s) == len(first.predictions)
+
+
+def test_cli_check_submission_and_evaluate(tiny_run: dict, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tiny_run["summary"].csv_paths["A2"]
+    assert cli_main(["check-submission", str(path)]) == 0
+    assert "OK" in capsys.readouterr().out
+    out_dir = tiny_run["root"] / "scores_cli"
+    assert cli_main(["evaluate", str(path), "--dataset-root", str(tiny_run["datasets"]), "--out", str(out_dir),
+                     "--workers", "1", "--quiet"]) == 0
+    assert (out_dir / "scores_bop19.json").is_file() or any(out_dir.rglob("scores_bop19.json"))
