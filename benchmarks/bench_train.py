@@ -78,6 +78,9 @@ def main() -> int:
     results["depth_aug_full_frame_ms"] = _time_ms(lambda: augment_depth_megapose(depth, rng, p=1.0), args.repeats)
 
     cfg = load_config(args.preset)
+    if cfg.torch_threads is not None:
+        torch.set_num_threads(cfg.torch_threads)  # as train() does
+    results["train_torch_threads"] = torch.get_num_threads()
     batch_size = args.batch or cfg.schedule.batch_size
     torch.manual_seed(0)
     model, net_cfg = build_model(cfg, 1)

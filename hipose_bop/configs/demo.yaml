@@ -1,8 +1,11 @@
 # Demo preset: trains on the generated demo dataset (datasets/demo, `hipose_bop.data.demo`) on
 # 2 CPU cores in about 10 minutes. One reduced network (network preset `demo`: ConvNeXt-atto,
 # narrow decoder and point branch) for all demo objects, smaller crops (128 px, 1024 points)
-# and a higher learning rate than the paper so that a few hundred steps learn something.
-# Everything else follows the paper preset (BCE code loss on the predicted mask, alpha 3).
+# a higher learning rate (2e-3), lighter colour augmentation (p 0.5) and no depth augmentation
+# so that 500 steps learn something; the code loss is masked by the GT visible mask (the
+# predicted mask is random early on). Otherwise as the paper preset (BCE code loss, alpha 3).
+# Measured (2 shared CPU cores, load ~3.5): 500 steps in 9 min 11 s; held-out mask accuracy
+# 0.968, bit accuracy 0.513 (bit 0: 0.534): the mask is learned, the codes barely (chance 0.5).
 name: demo
 device: auto
 # One intra-op thread + one data worker fill 2 cores; 2 threads were 10x slower per step on a
@@ -23,8 +26,8 @@ dataset:
   n_points: 1024
   color_order: bgr
   color_aug: true
-  color_aug_prob: 0.8
-  depth_aug: megapose
+  color_aug_prob: 0.5
+  depth_aug: none
   depth_aug_prob: 0.3
   box_jitter: true
   jitter_scale: 0.25
@@ -40,7 +43,7 @@ loss:
   code_mask: gt
 optim:
   name: adam
-  lr: 1.0e-3
+  lr: 2.0e-3
   weight_decay: 0.0
   grad_clip_norm: null
   amp: true

@@ -52,12 +52,12 @@ def _log(message: str) -> None:
 
 
 def _ensure_dataset(config: DemoRunConfig) -> BopDataset:
-    from hipose_bop.data.demo import DemoConfig, config_to_json_text, generate_demo_dataset, validate_demo_dataset
+    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset
 
     demo_config = DemoConfig.preset(config.dataset_preset, seed=config.seed)
     path = config.datasets_root / demo_config.name
     stamp = path / "demo_config.json"
-    wanted = config_to_json_text(demo_config)
+    wanted = json.dumps(demo_config.to_json(), sort_keys=True, default=str)
     if stamp.is_file() and stamp.read_text() == wanted:
         _log(f"dataset {path} is up to date")
     else:
