@@ -152,6 +152,13 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
     if bad:
         raise ValueError(f"demo submissions failed check-submission: {json.dumps(bad, indent=1)}")
     _log(f"{len(summary.csv_paths)} submissions pass check-submission")
+    from hipose_bop.pipeline.reproduce import add_s_recall_per_object
+
+    add_s = {}
+    for variant, path in summary.csv_paths.items():
+        per_object = add_s_recall_per_object(dataset, dataset.params.test_split, Path(path))
+        total = sum(n for _, n in per_object.values())
+        add_s[variant] = 100.0 * sum(c for c, _ in per_object.values()) / total if total else None
     simulated = _compare_simulated(config, dataset)
     result = {
         "dataset": str(dataset.path),
@@ -161,6 +168,7 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
         "n_predictions": summary.n_predictions,
         "csv_paths": {k: str(v) for k, v in summary.csv_paths.items()},
         "bop_scores": summary.scores,
+        "add_s_recall_pct": add_s,
         "failures": summary.failures,
         "simulated_comparison": simulated["comparison"].rows_csv(),
         "wall_s": round(time.perf_counter() - start, 1),
@@ -176,15 +184,18 @@ def format_demo_summary(result: dict[str, Any], simulated_markdown: str) -> str:
     """The table ``make demo`` prints: BOP scores of the network run per solver, then the solver
     comparison on simulated predictions."""
     lines = ["", "## HiPose demo: trained network on the demo test split (GT-oracle boxes with jitter)", "",
-             "| solver | AR | AR_VSD | AR_MSSD | AR_MSPD | failures | time/image (s) |",
-             "|---|---|---|---|---|---|---|"]
+             "| solver | ADD(-S) 0.1d (%) | AR | AR_VSD | AR_MSSD | AR_MSPD | failures | time/image (s) |",
+             "|---|---|---|---|---|---|---|---|"]
     keys = ("bop19_average_recall", "bop19_average_recall_vsd", "bop19_average_recall_mssd",
             "bop19_average_recall_mspd")
     for variant, scores in result["bop_scores"].items():
         cells = [f"{scores[k]:.3f}" if isinstance(scores.get(k), (int, float)) else "—" for k in keys]
         time_s = scores.get("bop19_average_time_per_image")
         time_text = f"{time_s:.3f}" if isinstance(time_s, (int, float)) else "—"
-        lines.append(f"| {variant} | {' | '.join(cells)} | {result['failures'].get(variant, 0)} | {time_text} |")
+        add_s = result.get("add_s_recall_pct", {}).get(variant)
+        add_text = f"{add_s:.1f}" if isinstance(add_s, (int, float)) else "—"
+        lines.append(f"| {variant} | {add_text} | {' | '.join(cells)} | {result['failures'].get(variant, 0)} | "
+                     f"{time_text} |")
     lines += ["", "## Solvers on simulated predictions (paper_lmo error model)", "", simulated_markdown,
               "", f"demo finished in {result['wall_s']} s; details: results/demo/summary.json", ""]
     return "\n".join(lines)

@@ -88,3 +88,53 @@ def test_cli_check_submission_and_evaluate(tiny_run: dict, capsys: pytest.Captur
     assert cli_main(["evaluate", str(path), "--dataset-root", str(tiny_run["datasets"]), "--out", str(out_dir),
                      "--workers", "1", "--quiet"]) == 0
     assert (out_dir / "scores_bop19.json").is_file() or any(out_dir.rglob("scores_bop19.json"))
+
+
+def test_reproduce_tables_simulated_run_and_reuse(tiny_run: dict, tmp_path: Path, monkeypatch) -> None:
+    import json
+
+    from hipose_bop.pipeline.reproduce import reproduce_tables
+
+    repo = Path(__file__).resolve().parents[2]
+    runs = tmp_path / "runs.yaml"
+    runs.write_text("runs:\n  - {id: sim_small, kind: simulated, dataset: demo, simulation: paper_lmo, "
+                    "max_instances: 3, variants: [A0, A2], tables: [tab1_ablation, tab2_outlier_precision]}\n"
+                    "  - {id: lmo_network, kind: network, dataset: lmo, solvers: [A2], tables: [tab5_bop]}\n")
+    monkeypatch.delenv("HIPOSE_BOP_DATASETS", raising=False)
+    results, reports = tmp_path / "results", tmp_path / "reports"
+    reproduce_tables(runs, tiny_run["datasets"], results, reports, baselines_dir=repo / "baselines")
+    measured = json.loads((results / "measured" / "sim_small.json").read_text())["records"]
+    rows = {(r["table"], r["row"]) for r in measured}
+    assert ("tab1_ablation", "A0") in rows and ("tab1_ablation", "A2") in rows
+    assert all(r["provenance"]["mode"] == "simulated" for r in measured)
+    assert not (results / "measured" / "lmo_network.json").exists()  # real data not configured: skipped
+    table = (reports / "tables" / "tab1_ablation.md").read_text()
+    assert "measured" in table and "86.65" in table  # quoted paper value kept beside the measured one
+    stamp = (results / "measured" / "sim_small.inputs").read_text()
+    mtime = (results / "measured" / "sim_small.json").stat().st_mtime_ns
+    reproduce_tables(runs, tiny_run["datasets"], results, reports, baselines_dir=repo / "baselines")
+    assert (results / "measured" / "sim_small.json").stat().st_mtime_ns == mtime  # unchanged inputs: reused
+    assert (results / "measured" / "sim_small.inputs").read_text() == stamp
+
+
+def test_runs_file_validation(tmp_path: Path) -> None:
+    from hipose_bop.pipeline.reproduce import load_runs, run_inputs_hash
+
+    bad = tmp_path / "runs.yaml"
+    for text, message in [
+        ("runs:\n  - {id: a, kind: simulated, colour: red}\n", "unknown key"),
+        ("runs:\n  - {id: a, kind: magic}\n", "kind must be"),
+        ("runs:\n  - {id: a, kind: network}\n  - {id: a, kind: network}\n", "duplicate run id"),
+        ("nothing: here\n", "list under 'runs'"),
+    ]:
+        bad.write_text(text)
+        with pytest.raises(ValueError, match=message):
+            load_runs(bad)
+    with pytest.raises(FileNotFoundError):
+        load_runs(tmp_path / "missing.yaml")
+    data = tmp_path / "input.bin"
+    data.write_bytes(b"1")
+    first = run_inputs_hash({"id": "a"}, [data])
+    data.write_bytes(b"2")
+    assert run_inputs_hash({"id": "a"}, [data]) != first
+    assert run_inputs_hash({"id": "b"}, [data]) != run_inputs_hash({"id": "a"}, [data])
