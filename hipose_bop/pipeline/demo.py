@@ -81,13 +81,18 @@ def _train(config: DemoRunConfig, dataset: BopDataset) -> Path:
     train_config = load_config(config.train_preset, overrides)
     run_dir = Path(out_dir) / (train_config.logging.run_name or train_config.name)
     final = run_dir / "model_final.pt"
-    if final.is_file():
+    done = run_dir / "demo_train_config.json"
+    wanted = json.dumps(dataclasses.asdict(train_config), sort_keys=True, default=str)
+    if final.is_file() and done.is_file() and done.read_text() == wanted:
         _log(f"trained model found: {final}")
         return final
+    # Otherwise (new, interrupted or changed, e.g. more iterations) resume from the newest checkpoint.
     _log(f"training the '{config.train_preset}' preset ({train_config.schedule.iterations} iterations, "
          f"batch {train_config.schedule.batch_size}); resumable")
-    run_dir = train(train_config, resume=True)
-    return Path(run_dir) / "model_final.pt"
+    run_dir = Path(train(train_config, resume=True))
+    with atomic_write(done) as handle:
+        handle.write(wanted)
+    return run_dir / "model_final.pt"
 
 
 def _write_detections(config: DemoRunConfig, dataset: BopDataset) -> Path:

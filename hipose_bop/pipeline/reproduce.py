@@ -208,12 +208,14 @@ def _network_records(run: dict[str, Any], summary: Any, dataset: BopDataset, spl
         recall = 100.0 * correct / total if total else None
         for table in run["tables"]:
             if table == "tab1_ablation" and variant in ("A0", "A1", "A2", "B0", "B1", "B2", "C0"):
-                records.append(_record(table, variant, "add_s", recall, mode, data, run["id"]))
+                # Its own column: the simulated study measures the same rows.
+                records.append(_record(table, variant, f"add_s_{mode}_network", recall, mode, data, run["id"],
+                                       column_label=f"ADD(-S), {mode} network"))
             elif table == "tab3_lmo_add" and variant == "A2":
                 names = dataset.params.obj_names
                 for obj_id, (c, n) in per_object.items():
-                    records.append(_record(table, names.get(obj_id, str(obj_id)), "hipose@measured", 100.0 * c / n,
-                                           mode, data, run["id"], column_label="HiPose (measured)"))
+                    records.append(_record(table, names.get(obj_id, str(obj_id)), "hipose", 100.0 * c / n,
+                                           mode, data, run["id"]))
         if variant == "A2" and "tab5_bop" in run["tables"]:
             scores = summary["scores"].get(variant, {})
             ar = scores.get("bop19_average_recall")
@@ -239,7 +241,9 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
             run_demo(DemoRunConfig(datasets_root=datasets_root, results_dir=demo_dir,
                                    reports_dir=reports_dir,
                                    dataset_preset=demo_preset, seed=seed))
-        summary = json.loads(summary_path.read_text())
+        demo_summary = json.loads(summary_path.read_text())
+        summary = {"csv_paths": demo_summary["csv_paths"], "scores": demo_summary["bop_scores"],
+                   "checkpoint": demo_summary["checkpoint"]}
         dataset = BopDataset(datasets_root, "demo")
         data = f"demo dataset ({dataset.path}), demo network {summary['checkpoint']}"
         files = [summary_path, *(Path(p) for p in summary["csv_paths"].values())]
