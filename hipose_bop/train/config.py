@@ -11,6 +11,7 @@ a preset name or a path, plus ``key.sub=value`` overrides (values parsed as YAML
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -281,6 +282,9 @@ def config_to_dict(config: TrainConfig) -> dict[str, Any]:
     return dataclasses.asdict(config)
 
 
+_SCIENTIFIC = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[str, Any]:
     """Apply ``section.key=value`` strings to a nested dict (values parsed with YAML)."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
@@ -300,7 +304,11 @@ def apply_overrides(data: dict[str, Any], overrides: list[str] | None) -> dict[s
                 raise ValueError(f"override {item!r}: '{part}' is not a section")
             node[part] = dict(child)
             node = node[part]
-        node[parts[-1]] = yaml.safe_load(raw)
+        value = yaml.safe_load(raw)
+        # YAML 1.1 reads "4e-3" (no dot) as a string; on the command line it always means a number.
+        if isinstance(value, str) and _SCIENTIFIC.fullmatch(value.strip()):
+            value = float(value)
+        node[parts[-1]] = value
     return out
 
 

@@ -68,3 +68,9 @@ def test_overrides_and_roundtrip(tmp_path: Path) -> None:
     assert config_to_dict(load_config(path)) == config_to_dict(cfg)
     with pytest.raises(ValueError, match="unknown config"):
         load_config("no_such_preset")
+
+
+def test_override_scientific_notation_is_a_number() -> None:
+    from hipose_bop.train.config import load_config
+
+    assert load_config("demo", ["optim.lr=4e-3"]).optim.lr == 0.004
