@@ -16,9 +16,8 @@ import torch  # noqa: E402
 # make the small test networks 10-40x slower (measured 0.3 s vs 5-14 s per training step).
 torch.set_num_threads(1)
 
-SPECS = Path(__file__).resolve().parents[2].parent / "shared" / "specs"
-if not SPECS.is_dir():  # the repository sees the shared folder as ../shared
-    SPECS = Path("/work/shared/specs")
+# Copies of shared/specs/hipose_checkpoint_keys_*.txt live in the repository (tests/data/specs).
+SPECS = Path(__file__).resolve().parents[1] / "data" / "specs"
 
 
 @pytest.fixture(scope="session")
@@ -26,7 +25,7 @@ def key_list_path() -> Callable[[str], Path]:
     def path(preset: str) -> Path:
         p = SPECS / f"hipose_checkpoint_keys_{preset}.txt"
         if not p.is_file():
-            pytest.skip(f"spec key list {p} not available")
+            raise FileNotFoundError(f"spec key list {p} is missing from the repository")
         return p
 
     return path
