@@ -17,7 +17,13 @@ import pandas as pd
 from tqdm import tqdm
 
 from hipose_bop.data import BopDataset
-from hipose_bop.metrics.literature import ObjectTable, add_recall_table, auc_table, symmetric_obj_ids
+from hipose_bop.metrics.literature import (
+    SYMMETRIC_PRESETS,
+    ObjectTable,
+    add_recall_table,
+    auc_table,
+    symmetric_obj_ids,
+)
 from hipose_bop.metrics.pose_error import PointModel, add, adi
 from hipose_bop.results import load_bop19_csv, parse_result_filename
 
@@ -52,7 +58,9 @@ def evaluate_literature(
         dataset = parse_result_filename(results_csv).dataset
     ds = BopDataset(dataset_root, dataset)
     split = split or ds.params.test_split
-    sym = set(symmetric_obj_ids(dataset, preset))
+    # Datasets without a published symmetric set (e.g. the demo) use their models_info symmetries.
+    sym = set(symmetric_obj_ids(dataset, preset) if dataset in SYMMETRIC_PRESETS[preset]
+              else ds.params.symmetric_obj_ids)
     info = ds.models_info("eval")
     estimates = load_bop19_csv(results_csv)
     by_key: dict[tuple[int, int, int], list] = {}

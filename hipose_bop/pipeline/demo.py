@@ -157,13 +157,10 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
     if bad:
         raise ValueError(f"demo submissions failed check-submission: {json.dumps(bad, indent=1)}")
     _log(f"{len(summary.csv_paths)} submissions pass check-submission")
-    from hipose_bop.pipeline.reproduce import add_s_recall_per_object
+    from hipose_bop.eval.literature import evaluate_literature
 
-    add_s = {}
-    for variant, path in summary.csv_paths.items():
-        per_object = add_s_recall_per_object(dataset, dataset.params.test_split, Path(path))
-        total = sum(n for _, n in per_object.values())
-        add_s[variant] = 100.0 * sum(c for c, _ in per_object.values()) / total if total else None
+    add_s = {variant: 100.0 * evaluate_literature(path, dataset.root, dataset.name, progress=False).add_s_recall.pooled
+             for variant, path in summary.csv_paths.items()}
     simulated = _compare_simulated(config, dataset)
     result = {
         "dataset": str(dataset.path),

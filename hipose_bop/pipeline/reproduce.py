@@ -16,18 +16,16 @@ import hashlib
 import json
 import os
 import time
-from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import atomic_write
 
-__all__ = ["load_runs", "reproduce_tables", "run_inputs_hash", "add_s_recall_per_object"]
+__all__ = ["load_runs", "reproduce_tables", "run_inputs_hash"]
 
 _RUN_KEYS = {"id", "kind", "dataset", "simulation", "variants", "tables", "max_instances", "depth_variants",
              "results", "solvers"}
@@ -163,64 +161,28 @@ def _simulated_records(run: dict[str, Any], dataset: BopDataset, seed: int) -> l
 
 
 # ------------------------------------------------------------------ network runs
-def add_s_recall_per_object(dataset: BopDataset, split: str, csv_path: Path) -> dict[int, tuple[int, int]]:
-    """ADD(-S) < 0.1 d per object over the BOP'19 targets: {obj_id: (n_correct, n_targets)}.
-
-    Each GT instance of a target is matched to the best-scored estimate of its object in the image
-    (one instance per object in the demo and LM-O targets); a missing estimate counts as a miss.
-    ADD-S (ADI) is used for the dataset's symmetric objects, as in the literature tables.
-    """
-    from hipose_bop.results import load_bop19_csv
-    from hipose_bop.solvers.compare import add_error_mm, adi_error_mm
-
-    estimates: dict[tuple[int, int, int], Any] = {}
-    for est in load_bop19_csv(csv_path):
-        key = (est.scene_id, est.im_id, est.obj_id)
-        if key not in estimates or est.score > estimates[key].score:
-            estimates[key] = est
-    infos = dataset.models_info("eval")
-    points = {}
-    counts: dict[int, list[int]] = defaultdict(lambda: [0, 0])
-    symmetric = set(dataset.params.symmetric_obj_ids)
-    for target in dataset.targets_bop19():
-        gts = [g for g in dataset.gt(split, target.scene_id, target.im_id) if g.obj_id == target.obj_id]
-        for gt in gts[: target.inst_count]:
-            counts[gt.obj_id][1] += 1
-            est = estimates.get((target.scene_id, target.im_id, target.obj_id))
-            if est is None:
-                continue
-            if gt.obj_id not in points:
-                points[gt.obj_id] = dataset.load_model(gt.obj_id, "eval").vertices_mm
-            error_fn = adi_error_mm if gt.obj_id in symmetric else add_error_mm
-            error = error_fn(est.R, est.t_mm, gt.R, gt.t_mm, points[gt.obj_id])
-            if np.isfinite(error) and error < 0.1 * infos[gt.obj_id].diameter_mm:
-                counts[gt.obj_id][0] += 1
-    return {obj_id: (c[0], c[1]) for obj_id, c in sorted(counts.items())}
-
-
 def _network_records(run: dict[str, Any], summary: Any, dataset: BopDataset, split: str, mode: str,
                      data: str) -> list[dict[str, Any]]:
+    from hipose_bop.eval.literature import evaluate_literature
+
     records: list[dict[str, Any]] = []
     for variant, csv_path in summary["csv_paths"].items():
-        per_object = add_s_recall_per_object(dataset, split, Path(csv_path))
-        correct = sum(c for c, _ in per_object.values())
-        total = sum(n for _, n in per_object.values())
-        recall = 100.0 * correct / total if total else None
-        for table in run["tables"]:
-            if table == "tab1_ablation" and variant in ("A0", "A1", "A2", "B0", "B1", "B2", "C0"):
+        add_s = evaluate_literature(csv_path, dataset.root, dataset.name, split, progress=False).add_s_recall
+        recall = 100.0 * add_s.pooled
+        for table_id in run["tables"]:
+            if table_id == "tab1_ablation" and variant in ("A0", "A1", "A2", "B0", "B1", "B2", "C0"):
                 # Its own column: the simulated study measures the same rows.
-                records.append(_record(table, variant, f"add_s_{mode}_network", recall, mode, data, run["id"],
+                records.append(_record(table_id, variant, f"add_s_{mode}_network", recall, mode, data, run["id"],
                                        column_label=f"ADD(-S), {mode} network"))
-            elif table == "tab3_lmo_add" and variant == "A2":
+            elif table_id == "tab3_lmo_add" and variant == "A2":
                 names = dataset.params.obj_names
-                for obj_id, (c, n) in per_object.items():
-                    records.append(_record(table, names.get(obj_id, str(obj_id)), "hipose", 100.0 * c / n,
+                for obj_id, value in add_s.per_object.items():
+                    records.append(_record(table_id, names.get(obj_id, str(obj_id)), "hipose", 100.0 * value,
                                            mode, data, run["id"]))
         if variant == "A2" and "tab5_bop" in run["tables"]:
             scores = summary["scores"].get(variant, {})
             ar = scores.get("bop19_average_recall")
-            column = dataset.name if dataset.name in ("lmo", "ycbv", "tless") else dataset.name
-            records.append(_record("tab5_bop", "hipose_bop", column, None if ar is None else 100 * ar, mode, data,
+            records.append(_record("tab5_bop", "hipose_bop", dataset.name, None if ar is None else 100 * ar, mode, data,
                                    run["id"], row_label="HiPose (this toolkit)", column_label=dataset.name))
             t = scores.get("bop19_average_time_per_image")
             records.append(_record("tab5_bop", "hipose_bop", "time_s", t, mode, data, run["id"],
