@@ -19,16 +19,10 @@ def _run_config(args: argparse.Namespace, evaluate: bool):
 
 
 def _predict(args: argparse.Namespace) -> int:
-    from hipose_bop.data import BopDataset
-    from hipose_bop.pipeline import load_networks, load_run_detections, predict_split
+    from hipose_bop.pipeline import predict
 
     config = _run_config(args, evaluate=False)
-    dataset = BopDataset(config.dataset_root, config.dataset)
-    split = config.split or dataset.params.test_split
-    detections = load_run_detections(dataset, split, config)
-    networks = load_networks(config.checkpoints, device=config.device)
-    images = predict_split(dataset, split, detections, networks, config.out_dir, seed=config.seed,
-                           device=config.device)
+    _, _, images = predict(config)
     n = sum(len(i.predictions) for i in images)
     print(f"{n} predictions for {len(images)} images written under {Path(config.out_dir) / 'predictions'}")
     return 0

@@ -25,7 +25,7 @@ from typing import Any
 from hipose_bop.data import BopDataset, load_json
 from hipose_bop.data.io import atomic_write
 
-__all__ = ["DemoRunConfig", "run_demo", "DEMO_SOLVERS"]
+__all__ = ["DemoRunConfig", "run_demo", "prepare_demo_dataset", "DEMO_SOLVERS"]
 
 # Table 1 of the paper (A0 Kabsch, A1 RANSAC, A2 = HiPose, B0-B2 trust bands, C0 mean criterion),
 # the exact reference of the original code, and ICP after HiPose.
@@ -51,25 +51,35 @@ def _log(message: str) -> None:
     print(f"[demo {time.strftime('%H:%M:%S')}] {message}", flush=True)
 
 
-def _ensure_dataset(config: DemoRunConfig) -> BopDataset:
+def prepare_demo_dataset(datasets_root: Path, preset: str = "default", seed: int = 0,
+                         code_labels: bool = True, progress: bool = True) -> BopDataset:
+    """The demo dataset under ``datasets_root``, (re)generated when its config changed, validated by
+    reading it back, encoded, and (``code_labels``) with its training code labels cached."""
     from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset
+    from hipose_bop.encoding import cache_code_labels, encode_dataset
 
-    demo_config = DemoConfig.preset(config.dataset_preset, seed=config.seed)
-    path = config.datasets_root / demo_config.name
+    demo_config = DemoConfig.preset(preset, seed=seed)
+    path = Path(datasets_root) / demo_config.name
     stamp = path / "demo_config.json"
     wanted = json.dumps(demo_config.to_json(), sort_keys=True, default=str)
     if stamp.is_file() and stamp.read_text() == wanted:
         _log(f"dataset {path} is up to date")
     else:
-        _log(f"generating the demo dataset ({config.dataset_preset} preset) into {path}")
-        generate_demo_dataset(config.datasets_root, demo_config, progress=config.progress)
+        _log(f"generating the demo dataset ({preset} preset) into {path}")
+        generate_demo_dataset(datasets_root, demo_config, progress=progress)
         with atomic_write(stamp) as handle:
             handle.write(wanted)
-    problems = validate_demo_dataset(config.datasets_root, demo_config.name, recompute_gt_info=False)
+    problems = validate_demo_dataset(datasets_root, demo_config.name, recompute_gt_info=False)
     if problems:
         raise ValueError(f"{path}: the generated demo dataset is invalid:\n" + "\n".join(problems))
     _log("dataset validated (every file read back)")
-    return BopDataset(config.datasets_root, demo_config.name)
+    dataset = BopDataset(datasets_root, demo_config.name)
+    encode_dataset(dataset, seed=seed, progress=progress)
+    _log("models encoded (models_codes/)")
+    if code_labels:
+        written = cache_code_labels(dataset, "train_pbr", progress=progress)
+        _log(f"training code labels cached (train_pbr_GT/, {written} new)")
+    return dataset
 
 
 def _train(config: DemoRunConfig, dataset: BopDataset) -> Path:
@@ -97,13 +107,11 @@ def _train(config: DemoRunConfig, dataset: BopDataset) -> Path:
 
 def _write_detections(config: DemoRunConfig, dataset: BopDataset) -> Path:
     from hipose_bop.detections import save_detections_dict_atomic
-    from hipose_bop.pipeline.run import RunConfig, load_run_detections
+    from hipose_bop.pipeline.run import load_run_detections
 
     # GT-oracle boxes with 10 % seeded jitter stand in for a detector; writing them in the HiPose
     # dict format and reading the file back exercises the detection-file path of real runs.
-    oracle = RunConfig(dataset_root=dataset.root, dataset=dataset.name, checkpoints=Path("."),
-                       out_dir=config.results_dir, detections="gt", gt_jitter_seed=config.seed, min_score=None)
-    detections = load_run_detections(dataset, dataset.params.test_split, oracle)
+    detections = load_run_detections(dataset, dataset.params.test_split, "gt", gt_jitter_seed=config.seed)
     path = config.results_dir / f"gt-oracle-jitter_{dataset.name}-{dataset.params.test_split}.json"
     save_detections_dict_atomic(path, detections)
     _log(f"wrote {len(detections)} detections to {path}")
@@ -138,13 +146,7 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
 
     start = time.perf_counter()
     config.results_dir.mkdir(parents=True, exist_ok=True)
-    dataset = _ensure_dataset(config)
-    from hipose_bop.encoding import cache_code_labels, encode_dataset
-
-    encode_dataset(dataset, seed=config.seed, progress=config.progress)
-    _log("models encoded (models_codes/)")
-    written = cache_code_labels(dataset, "train_pbr", progress=config.progress)
-    _log(f"training code labels cached (train_pbr_GT/, {written} new)")
+    dataset = prepare_demo_dataset(config.datasets_root, config.dataset_preset, config.seed, progress=config.progress)
     checkpoint = _train(config, dataset)
     detections_path = _write_detections(config, dataset)
     run_config = RunConfig(dataset_root=dataset.root, dataset=dataset.name, checkpoints=checkpoint,

@@ -231,16 +231,11 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
     return _network_records(run, summary_dict, dataset, dataset.params.test_split, "real", data), files, "real"
 
 
-def _ensure_demo_dataset(datasets_root: Path, preset: str, seed: int) -> BopDataset:
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
-    from hipose_bop.encoding import encode_dataset
+def _demo_dataset(datasets_root: Path, preset: str, seed: int) -> BopDataset:
+    from hipose_bop.pipeline.demo import prepare_demo_dataset
 
-    if not (datasets_root / "demo" / "dataset_info.json").is_file():
-        _log("generating the demo dataset for the simulated studies")
-        generate_demo_dataset(datasets_root, DemoConfig.preset(preset, seed=seed), progress=True)
-    dataset = BopDataset(datasets_root, "demo")
-    encode_dataset(dataset, seed=seed, progress=True)
-    return dataset
+    # The simulated studies need encodings, not training labels.
+    return prepare_demo_dataset(datasets_root, preset, seed, code_labels=False)
 
 
 def reproduce_tables(
@@ -266,7 +261,7 @@ def reproduce_tables(
         out_path = measured_dir / f"{run['id']}.json"
         stamp = measured_dir / f"{run['id']}.inputs"
         if run["kind"] == "simulated":
-            demo_dataset = demo_dataset or _ensure_demo_dataset(datasets_root, preset, seed)
+            demo_dataset = demo_dataset or _demo_dataset(datasets_root, preset, seed)
             inputs = run_inputs_hash(run, _dataset_files(demo_dataset))
             if out_path.is_file() and stamp.is_file() and stamp.read_text() == inputs:
                 _log(f"run {run['id']}: inputs unchanged, reusing {out_path}")
@@ -275,7 +270,7 @@ def reproduce_tables(
             records = _simulated_records(run, demo_dataset, seed)
         else:
             if run["dataset"] == "demo":
-                demo_dataset = demo_dataset or _ensure_demo_dataset(datasets_root, preset, seed)
+                demo_dataset = demo_dataset or _demo_dataset(datasets_root, preset, seed)
             start = time.perf_counter()
             outcome = _network_run(run, datasets_root, results_dir, reports_dir, seed, preset)
             if outcome is None:

@@ -14,11 +14,11 @@ from typing import Any
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import atomic_write
 from hipose_bop.detections import DetectionSet, filter_detections, gt_info_to_detections, load_detections
-from hipose_bop.pipeline.predict import load_networks, predict_split
+from hipose_bop.pipeline.predict import ImagePredictions, load_networks, predict_split
 from hipose_bop.pipeline.solve import result_csv_name, solve_images, write_results
 from hipose_bop.solvers import expand_variant_names, objects_from_dataset
 
-__all__ = ["RunConfig", "RunSummary", "load_run_detections", "run"]
+__all__ = ["RunConfig", "RunSummary", "load_run_detections", "predict", "run"]
 
 
 @dataclass(frozen=True)
@@ -60,10 +60,20 @@ class RunSummary:
     failures: dict[str, int] = field(default_factory=dict)
 
 
-def load_run_detections(dataset: BopDataset, split: str, config: RunConfig) -> DetectionSet:
-    """The run's detections, filtered (image bounds, score, targets, top-k)."""
-    targets = dataset.targets_bop19() if config.only_targets else None
-    if config.detections == "gt":
+def load_run_detections(
+    dataset: BopDataset,
+    split: str,
+    source: str,
+    *,
+    min_score: float | None = None,
+    top_k: int | None = None,
+    only_targets: bool = True,
+    gt_jitter_seed: int | None = None,
+) -> DetectionSet:
+    """Detections from a file or ``source="gt"`` (GT-oracle boxes from scene_gt_info, jittered
+    with ``gt_jitter_seed``), filtered: image bounds, score, BOP'19 targets, top-k."""
+    targets = dataset.targets_bop19() if only_targets else None
+    if source == "gt":
         wanted = None if targets is None else {(t.scene_id, t.im_id) for t in targets}
         records = {}
         for scene_id in dataset.scene_ids(split):
@@ -73,23 +83,30 @@ def load_run_detections(dataset: BopDataset, split: str, config: RunConfig) -> D
                 gt = dataset.gt(split, scene_id, im_id)
                 infos = dataset.gt_info(split, scene_id, im_id)
                 records[(scene_id, im_id)] = [(g.obj_id, info) for g, info in zip(gt, infos)]
-        dets = gt_info_to_detections(records, jitter_seed=config.gt_jitter_seed)
+        dets = gt_info_to_detections(records, jitter_seed=gt_jitter_seed)
     else:
-        dets = load_detections(config.detections)
-    return filter_detections(dets, min_score=config.min_score, top_k=config.top_k, targets=targets,
-                             image_size=dataset.params.im_size)
+        dets = load_detections(source)
+    return filter_detections(dets, min_score=min_score, top_k=top_k, targets=targets, image_size=dataset.params.im_size)
+
+
+def predict(config: RunConfig) -> tuple[BopDataset, str, list[ImagePredictions]]:
+    """The prediction stage of a run (resumable): (dataset, split, per-image predictions)."""
+    dataset = BopDataset(config.dataset_root, config.dataset)
+    split = config.split or dataset.params.test_split
+    detections = load_run_detections(dataset, split, config.detections, min_score=config.min_score,
+                                     top_k=config.top_k, only_targets=config.only_targets,
+                                     gt_jitter_seed=config.gt_jitter_seed)
+    networks = load_networks(config.checkpoints, device=config.device)
+    images = predict_split(dataset, split, detections, networks, config.out_dir, seed=config.seed,
+                           device=config.device, progress=config.progress)
+    return dataset, split, images
 
 
 def run(config: RunConfig) -> RunSummary:
     """Predict, solve with every variant, write ``<out>/<method>-<variant>_<ds>-<split>.csv`` and,
     when the split has GT, evaluate each CSV with the BOP19 protocol."""
-    dataset = BopDataset(config.dataset_root, config.dataset)
-    split = config.split or dataset.params.test_split
     out_dir = Path(config.out_dir)
-    detections = load_run_detections(dataset, split, config)
-    networks = load_networks(config.checkpoints, device=config.device)
-    images = predict_split(dataset, split, detections, networks, out_dir, seed=config.seed, device=config.device,
-                           progress=config.progress)
+    dataset, split, images = predict(config)
     obj_ids = sorted({p.obj_id for image in images for p in image.predictions})
     objects, _ = objects_from_dataset(dataset, obj_ids)
     summary = RunSummary(n_images=len(images), n_predictions=sum(len(i.predictions) for i in images))

@@ -36,9 +36,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     ])
     run_dir = Path(train(train_config))
     checkpoint = run_dir / "model_final.pt"
-    oracle = RunConfig(dataset_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
-                       detections="gt", gt_jitter_seed=0, min_score=None)
-    detections = load_run_detections(dataset, "test", oracle)
+    detections = load_run_detections(dataset, "test", "gt", gt_jitter_seed=0)
     det_path = root / "dets.json"
     save_detections_dict_atomic(det_path, detections)
     summary = run(RunConfig(dataset_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
