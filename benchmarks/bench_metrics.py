@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
 from hipose_bop.metrics import PointModel, add, adi, get_symmetry_transformations, mspd, mssd, re, te  # noqa: E402
+from hipose_bop.metrics.nearest import NearestGrid  # noqa: E402
 from hipose_bop.metrics.pose_error import vsd_from_depths  # noqa: E402
 
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
@@ -38,7 +39,8 @@ BOP_REF_MS = {"mssd_16": 5.69, "mspd_16": 14.56, "mssd_315": 99.4, "mspd_315": 1
               "adi": 46.9, "re": 0.008, "te": 0.002, "symmetries_630": 5.7}
 TARGET_MS = {"mssd_630": 10.0, "mspd_630": 20.0, "mssd_630_can30k": 10.0, "mspd_630_can30k": 20.0,
              "adi_can30k": 5.0, "vsd_10tau_no_render": 10.0, "vsd_10tau_with_render": 10.0,
-             "adi": 5.0}
+             "adi": 5.0, "adi_can30k_rot0.2deg": 5.0, "adi_can30k_rot1deg": 5.0, "adi_can30k_rot5deg": 5.0,
+             "adi_can30k_rot20deg": 5.0}
 
 
 def prism_mesh(target_vertices: int = 30000) -> trimesh.Trimesh:
@@ -91,6 +93,7 @@ def run(repeats: int) -> dict[str, object]:
                                            "symmetries_discrete": [flip]}),
     }
     rows: dict[str, tuple[float, float]] = {}
+    notes = []
     for n, s in syms.items():
         rows[f"mssd_{n}"] = time_call(lambda s=s: mssd(R_e, t_e, R_g, t_g, model, s), repeats)
         rows[f"mspd_{n}"] = time_call(lambda s=s: mspd(R_e, t_e, R_g, t_g, K, model, s), repeats)
@@ -101,6 +104,10 @@ def run(repeats: int) -> dict[str, object]:
     can_model = PointModel.from_points(can_pts)
     rows["mssd_630_can30k"] = time_call(lambda: mssd(R_e, t_e, R_g, t_g, can_model, syms[630]), repeats)
     rows["mspd_630_can30k"] = time_call(lambda: mspd(R_e, t_e, R_g, t_g, K, can_model, syms[630]), repeats)
+    # Per-estimate cost of a long evaluation: the grid exists (adi builds it after ADI_GRID_AFTER_CALLS calls).
+    rows["adi_can30k_first_calls_tree"] = time_call(lambda: adi(R_e, t_e, R_g, t_g, can_model), repeats)
+    _ = can_model.nearest
+    _ = model.nearest
     rows["adi_can30k"] = time_call(lambda: adi(R_e, t_e, R_g, t_g, can_model), repeats)
     rows["symmetries_630"] = time_call(lambda: get_symmetry_transformations(
         {"symmetries_continuous": [{"axis": [0, 0, 1], "offset": [0, 0, 0]}], "symmetries_discrete": [flip]}),
@@ -112,8 +119,24 @@ def run(repeats: int) -> dict[str, object]:
     rows["re"] = time_call(lambda: re(R_e, R_g), repeats)
     rows["te"] = time_call(lambda: te(t_e, t_g), repeats)
     rows["point_model_precompute"] = time_call(lambda: PointModel.from_points(pts), max(3, repeats // 4))
+    # ADD-S (exact grid of hipose_bop.metrics.nearest) at several rotation errors, same (3, -2, 6) mm offset,
+    # and two gross errors (far queries); the grid's one-time build; the cKDTree query ADI used before.
+    for deg in (0.2, 1.0, 5.0, 20.0, 90.0):
+        R_d = axis_angle_to_matrix(axis * np.deg2rad(deg)) @ R_g
+        rows[f"adi_can30k_rot{deg:g}deg"] = time_call(lambda R_d=R_d: adi(R_d, t_e, R_g, t_g, can_model), repeats)
+    t_far = t_g + np.array([0.0, 0.0, 200.0])
+    rows["adi_can30k_5deg_200mm_off"] = time_call(lambda: adi(R_e, t_far, R_g, t_g, can_model), repeats)
+    q_can = ((can_pts @ R_g.T + t_g) - t_e) @ R_e
+    rows["adi_can30k_ckdtree_query"] = time_call(lambda: can_model.tree.query(q_can, k=1), repeats)
+    rows["adi_precompute"] = time_call(lambda: NearestGrid.build(pts, tree=model.tree), max(3, repeats // 4))
+    rows["adi_precompute_can30k"] = time_call(lambda: NearestGrid.build(can_pts, tree=can_model.tree),
+                                              max(3, repeats // 4))
+    for name, grid in (("prism", model.nearest), ("can30k", can_model.nearest)):
+        tiers = ", ".join(f"{t['cell_mm']:.1f}/{t['band_mm']:.0f}/{t['cells']}/{t['mean_list']:.0f}"
+                          for t in grid.tiers())
+        notes.append(f"adi grid ({name}): first build {grid.build_s:.2f} s (in the warm-up call), "
+                     f"{grid.nbytes / 1e6:.1f} MB; tiers cell mm/band mm/cells/mean list: {tiers}")
 
-    notes = []
     try:
         from hipose_bop.render import Renderer
 

@@ -90,14 +90,25 @@ def add_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pt
     return diff.norm(dim=2).mean(dim=1).cpu().numpy()
 
 
+_ADI_GRID_MIN_BATCH = 64  # raw-array batches at least this large build the grid (see adi_batch)
+
+
 def adi_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: ArrayLike | pe.PointModel,
               device: str | None = None, chunk: int = 4096) -> NDArray[np.float64]:
-    """ADD-S / ADI (B,) [mm]; on a torch device by exact chunked brute-force nearest neighbours."""
+    """ADD-S / ADI (B,) [mm]; on a torch device by exact chunked brute-force nearest neighbours.
+
+    numpy path: a PointModel answers every estimate from its exact nearest-point grid (built once per
+    model, ~1-2 s for 30k points, then ~2 ms per estimate). A raw (N, 3) array gets a throwaway
+    PointModel only for batches of at least 64 estimates (where the build pays off); smaller batches
+    use bop_toolkit's tree per estimate. Same values either way."""
     R_e, t_e, R_g, t_g = _all(R_e, t_e, R_g, t_g)
     device = resolve_device(device)
     if device is None:
-        model = pe.as_point_model(pts)
-        return np.array([pe.adi(R_e[i], t_e[i], R_g[i], t_g[i], model) for i in range(len(R_e))])
+        if isinstance(pts, pe.PointModel) or len(R_e) >= _ADI_GRID_MIN_BATCH:
+            model = pe.as_point_model(pts)
+            return np.array([pe.adi(R_e[i], t_e[i], R_g[i], t_g[i], model) for i in range(len(R_e))])
+        P = pe._raw_points(pts)
+        return np.array([pe.adi(R_e[i], t_e[i], R_g[i], t_g[i], P) for i in range(len(R_e))])
     torch, dev = _torch(device)
     Pt = torch.as_tensor(pe._raw_points(pts), device=dev)
     out = np.empty(len(R_e))

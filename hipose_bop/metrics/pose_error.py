@@ -10,9 +10,13 @@ the letter; speed comes from exact reformulations, not approximations:
 - MSSD and MSPD: symmetries are pruned with exact lower bounds. The maximum over a subset of vertices
   never exceeds the maximum over all vertices, so a symmetry whose subset maximum already reaches the
   best full value cannot be the minimiser and is skipped.
-- ADI: the nearest-neighbour tree is built once per model in the model frame (the query points are
-  moved into the estimate's frame by R_e^T, which preserves distances for a rotation); bop_toolkit
-  builds a new tree on every call. Non-orthonormal R_e falls back to bop_toolkit's construction.
+- ADI: the nearest-neighbour search structure is built once per model in the model frame (the query
+  points are moved into the estimate's frame by R_e^T, which preserves distances for a rotation);
+  bop_toolkit builds a new tree on every call. The structure (:mod:`hipose_bop.metrics.nearest`) is a
+  grid whose cells list the only points that can be nearest to a query in the cell (provably, with
+  float-rounding margins), scanned by a compiled kernel; queries far from the model use a cKDTree. The
+  distances equal a full cKDTree query to float64 rounding. Non-orthonormal R_e falls back to
+  bop_toolkit's construction, and a raw (N, 3) array to a tree on the estimated points per call.
 - VSD: distances and visibility are evaluated only on the pixels where either rendered depth is
   non-zero; every other pixel is outside both visibility masks by definition.
 """
@@ -21,13 +25,16 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from hipose_bop.metrics.symmetry import symmetries_to_arrays
+
+if TYPE_CHECKING:
+    from hipose_bop.metrics.nearest import NearestGrid
 
 __all__ = [
     "DepthRenderer",
@@ -48,6 +55,11 @@ __all__ = [
     "estimate_visib_mask_est",
     "overlapping_sphere_projections",
 ]
+
+
+# ADI calls per PointModel answered by the bounded cKDTree query before the exact grid is built: the
+# grid costs ~1.3 s once and then ~2 ms per call instead of ~25 ms, so it pays off after ~50 calls.
+ADI_GRID_AFTER_CALLS = 32
 
 
 class DepthRenderer(Protocol):
@@ -102,6 +114,8 @@ class PointModel:
     hull_idx: NDArray[np.int64]
     probe_idx: NDArray[np.int64]
     _tree: cKDTree | None = field(default=None, repr=False)
+    _nearest: NearestGrid | None = field(default=None, repr=False)
+    _adi_calls: int = field(default=0, repr=False)
 
     @classmethod
     def from_points(cls, pts: ArrayLike, n_probe: int = 48) -> PointModel:
@@ -132,6 +146,16 @@ class PointModel:
         if self._tree is None:
             self._tree = cKDTree(self.pts)
         return self._tree
+
+    @property
+    def nearest(self) -> NearestGrid:
+        """Exact nearest-point grid on the model-frame points, for ADI (built on first use: about 1.2-1.7 s
+        and 45-80 MB for 30k points, at most ~100 MB; its fallback for far queries is :attr:`tree`)."""
+        if self._nearest is None:
+            from hipose_bop.metrics.nearest import NearestGrid  # numba loads only when ADI needs it
+
+            self._nearest = NearestGrid.build(self.pts, tree=self.tree)
+        return self._nearest
 
 
 def as_point_model(pts: ArrayLike | PointModel) -> PointModel:
@@ -221,16 +245,20 @@ def adi(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: Arr
     R_e, t_e, R_g, t_g = _mat3("R_e", R_e), _vec3("t_e", t_e), _mat3("R_g", R_g), _vec3("t_g", t_g)
     model = pts if isinstance(pts, PointModel) else None
     P = _raw_points(pts)
-    pts_gt = _transform(P, R_g, t_g)
     if model is not None and _is_rotation(R_e):
         # Nearest neighbour is rigid-invariant: search the model-frame points with R_e^T (x_gt - t_e).
-        query = (pts_gt - t_e) @ R_e
+        model._adi_calls += 1
+        if model._nearest is not None or model._adi_calls > ADI_GRID_AFTER_CALLS:
+            # The precomputed exact grid (terms in the grid's order; the mean is the same).
+            return float(model.nearest.rigid_distances(R_g, t_g, R_e, t_e).mean())
+        # Few calls so far: the grid's one-off build (~1.3 s for 30k points) would not pay off yet.
+        query = (_transform(P, R_g, t_g) - t_e) @ R_e
         # |q_i - x_i| is attained by a model point (x_i itself): an exact starting bound per query.
-        bounds = np.sqrt(np.sum((query - P) ** 2, axis=1))
-        bound = float(bounds.max()) * (1 + 1e-9) + 1e-9  # no query has its nearest point farther
+        bound = float(np.sqrt(np.sum((query - P) ** 2, axis=1)).max()) * (1 + 1e-9) + 1e-9
         # Queries in the tree's leaf order (x_i's position) keep consecutive searches in cache.
         order = model.tree.indices
         return float(model.tree.query(query[order], k=1, distance_upper_bound=bound)[0].mean())
+    pts_gt = _transform(P, R_g, t_g)
     pts_est = _transform(P, R_e, t_e)
     dist, _ = cKDTree(pts_est).query(pts_gt, k=1)
     return float(dist.mean())
