@@ -138,24 +138,34 @@ def run(repeats: int) -> dict[str, object]:
                      f"{grid.nbytes / 1e6:.1f} MB; tiers cell mm/band mm/cells/mean list: {tiers}")
 
     try:
-        from hipose_bop.render import Renderer
+        from hipose_bop.render import CpuDepthRenderer, Renderer
 
-        renderer = Renderer(640, 480)
-        renderer.add_object(1, pts, np.asarray(mesh.faces, dtype=np.int64))
-        depth_gt = renderer.render_depth(1, R_g, t_g, K)
-        depth_est = renderer.render_depth(1, R_e, t_e, K)
+        gl = Renderer(640, 480)
+        gl.add_object(1, pts, np.asarray(mesh.faces, dtype=np.int64))
+        cpu = CpuDepthRenderer(640, 480, fallback=gl)
+        cpu.add_object(1, pts, np.asarray(mesh.faces, dtype=np.int64))
+        depth_gt = cpu.render_depth(1, R_g, t_g, K)
+        depth_est = cpu.render_depth(1, R_e, t_e, K)
         depth_test = np.where(depth_gt > 0, depth_gt + 2.0, 900.0).astype(np.float32)
-        rows["render_depth"] = time_call(lambda: renderer.render_depth(1, R_e, t_e, K), repeats)
+        # VSD renders with the CPU rasteriser by default (eval Bop19Config.vsd_renderer = "cpu").
+        rows["render_depth"] = time_call(lambda: cpu.render_depth(1, R_e, t_e, K), repeats)
+        rows["render_depth_gl"] = time_call(lambda: gl.render_depth(1, R_e, t_e, K), repeats)
         rows["vsd_10tau_no_render"] = time_call(
             lambda: vsd_from_depths(depth_est, depth_gt, depth_test, K, 15.0, TAUS, True, diameter), repeats)
 
-        def vsd_full() -> None:
-            d_e = renderer.render_depth(1, R_e, t_e, K)
-            d_g = renderer.render_depth(1, R_g, t_g, K)
+        def vsd_full(renderer: object) -> None:
+            d_e = renderer.render_depth(1, R_e, t_e, K)  # type: ignore[attr-defined]
+            d_g = renderer.render_depth(1, R_g, t_g, K)  # type: ignore[attr-defined]
             vsd_from_depths(d_e, d_g, depth_test, K, 15.0, TAUS, True, diameter)
 
-        rows["vsd_10tau_with_render"] = time_call(vsd_full, repeats)
-        notes.append(f"renderer: {renderer.gl_renderer}; object covers {int((depth_gt > 0).sum())} px")
+        rows["vsd_10tau_with_render"] = time_call(lambda: vsd_full(cpu), repeats)
+        rows["vsd_10tau_with_gl_render"] = time_call(lambda: vsd_full(gl), repeats)
+        gl_vsd = vsd_from_depths(gl.render_depth(1, R_e, t_e, K), gl.render_depth(1, R_g, t_g, K), depth_test, K,
+                                 15.0, TAUS, True, diameter)
+        cpu_vsd = vsd_from_depths(depth_est, depth_gt, depth_test, K, 15.0, TAUS, True, diameter)
+        notes.append(f"renderers: CPU rasteriser (VSD default) and GL {gl.gl_renderer}; object covers "
+                     f"{int((depth_gt > 0).sum())} px; VSD max |cpu - gl| over the taus: "
+                     f"{max(abs(a - b) for a, b in zip(cpu_vsd, gl_vsd)):.2e}")
     except Exception as error:  # a machine without EGL still gets the geometric timings
         notes.append(f"VSD rows skipped: renderer unavailable ({error})")
 

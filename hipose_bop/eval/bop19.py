@@ -66,6 +66,14 @@ class Bop19Config:
     vsd_cost: str = "step"
     max_sym_disc_step: float = 0.01
     targets_filename: str = "test_targets_bop19.json"
+    # VSD depth renders: "cpu" = hipose_bop.render.CpuDepthRenderer (same BOP pixel conventions,
+    # ~2 ms instead of 10-40 ms on llvmpipe; poses reaching the camera plane fall back to GL) or
+    # "gl" = the OpenGL Renderer. A renderer_factory passed to evaluate_bop19 overrides both.
+    vsd_renderer: str = "cpu"
+
+    def __post_init__(self) -> None:
+        if self.vsd_renderer not in ("cpu", "gl"):
+            raise ValueError(f"Bop19Config.vsd_renderer must be 'cpu' or 'gl'; got {self.vsd_renderer!r}")
 
 
 @dataclass
@@ -153,6 +161,7 @@ def _worker_init(setup: _WorkerSetup) -> None:
     _STATE["ds"] = BopDataset(setup.root, setup.dataset)
     _STATE["models"] = {}
     _STATE["renderer"] = None
+    _STATE["cpu_renderer"] = None
 
 
 def _model(obj_id: int) -> dict[str, Any]:
@@ -188,6 +197,32 @@ def _renderer(width: int, height: int, obj_id: int) -> Any:
     return renderer
 
 
+class _LazyGlDepth:
+    """The worker's GL renderer, opened only when the CPU rasteriser hands a pose over."""
+
+    def __init__(self, width: int, height: int) -> None:
+        self.width, self.height = width, height
+
+    def render_depth(self, obj_id: int, R: Any, t_mm: Any, K: Any, im_size: Any = None) -> NDArray:
+        return _renderer(self.width, self.height, obj_id).render_depth(obj_id, R, t_mm, K, im_size=im_size)
+
+
+def _vsd_renderer(width: int, height: int, obj_id: int) -> Any:
+    """Depth renderer for VSD: the custom factory's, the GL renderer or the CPU rasteriser."""
+    setup: _WorkerSetup = _STATE["setup"]
+    if setup.renderer_factory is not None or setup.config.vsd_renderer == "gl":
+        return _renderer(width, height, obj_id)
+    cpu = _STATE.get("cpu_renderer")
+    if cpu is None or (cpu.width, cpu.height) != (width, height):
+        from hipose_bop.render import CpuDepthRenderer
+
+        cpu = _STATE["cpu_renderer"] = CpuDepthRenderer(width, height, fallback=_LazyGlDepth(width, height))
+    if not cpu.has_object(obj_id):
+        mesh = _model(obj_id)["mesh"]
+        cpu.add_object(obj_id, mesh.vertices_mm, mesh.faces)
+    return cpu
+
+
 def _image_errors(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Error rows and GT rows of one image (runs in a worker)."""
     ds: BopDataset = _STATE["ds"]
@@ -217,7 +252,7 @@ def _image_errors(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, 
                 if overlapping_sphere_projections(0.5 * diameter, t_e, gt.t_mm):
                     if depth_test is None:
                         depth_test = ds.depth_mm(setup.split, job.scene_id, job.im_id)
-                    renderer = _renderer(camera.width, camera.height, group.obj_id)
+                    renderer = _vsd_renderer(camera.width, camera.height, group.obj_id)
                     if est_depth is None:
                         est_depth = renderer.render_depth(group.obj_id, R_e, t_e, K)
                     if gt_id not in gt_depth_cache:
@@ -316,7 +351,7 @@ def _cache_key(results_csv: Path, root: Path, dataset: str, split: str, cfg: Bop
     h.update(results_csv.read_bytes())
     h.update(json.dumps([ENGINE_VERSION, str(root.resolve()), dataset, split, delta, cfg.vsd_taus,
                          cfg.vsd_normalized_by_diameter, cfg.vsd_cost, cfg.max_sym_disc_step,
-                         cfg.targets_filename]).encode())
+                         cfg.targets_filename, cfg.vsd_renderer]).encode())
     return h.hexdigest()[:20]
 
 

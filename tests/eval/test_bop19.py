@@ -198,3 +198,18 @@ def test_torch_device_path_gives_the_same_errors(tmp_path: Path, frame_rows: lis
     for col in ("mssd_mm", "mspd_px"):
         assert dev.tables.errors[col].iloc[0] == pytest.approx(ref.tables.errors[col].iloc[0], rel=1e-12)
     assert dev.bop_json() == ref.bop_json()
+
+
+def test_cpu_and_gl_vsd_renderers_agree(tmp_path: Path, frame_rows: list[PoseEstimate], lmo_frame_root: Path) -> None:
+    gt = next(e for e in frame_rows if e.obj_id == 5)
+    ests = [_perturbed(gt, a, s) for a, s in ((0.0, (0.0, 0.0, 0.0)), (4.0, (5.0, 2.0, -3.0)), (15.0, (20.0, 0, 9.0)))]
+    cols = [f"vsd_{k}" for k in range(10)]
+    for k, est in enumerate(ests):
+        path = _csv(tmp_path, f"r{k}_lmo-test.csv", [est])
+        cpu = evaluate_bop19(path, lmo_frame_root, n_workers=1, progress=False)
+        gl = evaluate_bop19(path, lmo_frame_root, n_workers=1, progress=False, config=Bop19Config(vsd_renderer="gl"))
+        # Same BOP pixel conventions; at most a couple of edge pixels differ on ~4k-pixel silhouettes.
+        np.testing.assert_allclose(cpu.tables.errors[cols].to_numpy(), gl.tables.errors[cols].to_numpy(), atol=2e-3)
+        assert cpu.ar_vsd == gl.ar_vsd
+    with pytest.raises(ValueError, match="vsd_renderer"):
+        Bop19Config(vsd_renderer="vispy")
