@@ -112,6 +112,11 @@ class DemoConfig:
     jpg_quality: int = 95
     visib_delta_mm: float = 15.0
     min_visib_fract_target: float = 0.1
+    # "procedural": targets subdivided to texture_edge_mm and painted with a smooth random colour
+    # field (demo_objects.procedural_colors), so a network trained from scratch on 2 CPU cores can
+    # tell surface regions apart; "original": the files' own colours (flat paint for most).
+    target_texture: str = "procedural"
+    texture_edge_mm: float = 5.0
 
     def __post_init__(self) -> None:
         def bad(field_name: str, expected: str) -> ValueError:
@@ -151,6 +156,10 @@ class DemoConfig:
             raise bad("jpg_quality", "1..100")
         if not 0 <= self.min_visib_fract_target <= 1:
             raise bad("min_visib_fract_target", "a fraction in [0, 1]")
+        if self.target_texture not in ("procedural", "original"):
+            raise bad("target_texture", "'procedural' or 'original'")
+        if not self.texture_edge_mm > 0:
+            raise bad("texture_edge_mm", "a length > 0 (mm)")
 
     @property
     def K_matrix(self) -> NDArray[np.float64]:
@@ -247,9 +256,15 @@ def _model_to_placeable(model: DemoModel, render_id: int, obj_id: int) -> _Place
 
 
 def _config_to_models(config: DemoConfig) -> dict[int, DemoModel]:
-    from hipose_bop.data.demo_objects import spec_to_model
+    from hipose_bop.data.demo_objects import model_to_procedural_texture, spec_to_model
 
-    return {obj_id: spec_to_model(obj_id, DEMO_OBJECTS[obj_id - 1]) for obj_id in config.obj_ids}
+    models = {obj_id: spec_to_model(obj_id, DEMO_OBJECTS[obj_id - 1]) for obj_id in config.obj_ids}
+    if config.target_texture == "procedural":
+        models = {obj_id: model_to_procedural_texture(m, DEMO_OBJECTS[obj_id - 1].symmetry,
+                                                      seed=1000 * config.seed + obj_id,
+                                                      max_edge_mm=config.texture_edge_mm)
+                  for obj_id, m in models.items()}
+    return models
 
 
 def _config_to_distractors(config: DemoConfig) -> list[DemoModel]:
@@ -622,7 +637,7 @@ def validate_demo_dataset(root: str | Path, name: str = "demo", recompute_gt_inf
         if not np.allclose(0.5 * (v.min(0) + v.max(0)), 0.0, atol=1e-3):
             problems.append(f"obj {obj_id}: model is not centred at its bbox centre")
         for k, S in enumerate(info.symmetries_discrete):
-            residual = symmetry_residual_mm(v, S)
+            residual = symmetry_residual_mm(v, S, mesh.faces)
             if residual > 1e-3 * info.diameter_mm:
                 problems.append(f"obj {obj_id}: symmetries_discrete[{k}] moves vertices by {residual:.4f} mm")
     renderer = None

@@ -34,6 +34,8 @@ __all__ = [
     "model_to_stable_poses",
     "distractor_to_model",
     "symmetry_residual_mm",
+    "procedural_colors",
+    "model_to_procedural_texture",
 ]
 
 
@@ -236,9 +238,13 @@ def model_to_info(
     )
 
 
-def symmetry_residual_mm(vertices_mm: NDArray[np.float64], T: NDArray[np.float64]) -> float:
-    """Largest distance from each vertex mapped by the 4x4 symmetry T (t in mm) to its nearest
-    original vertex: 0 when T maps the vertex set (V, 3) onto itself."""
+def symmetry_residual_mm(
+    vertices_mm: NDArray[np.float64], T: NDArray[np.float64], faces: NDArray[np.int64] | None = None, k: int = 8
+) -> float:
+    """Largest distance from a vertex mapped by the 4x4 symmetry T (t in mm) to the model: 0 when T
+    maps the vertex set (V, 3) onto itself. With ``faces`` (F, 3), the distance to the surface is
+    used where smaller (an upper bound from the ``k`` faces with the nearest centroids), so a
+    symmetric surface sampled by non-symmetric vertices (a subdivided mesh) also passes."""
     from scipy.spatial import cKDTree
 
     from hipose_bop.geometry import transform_points
@@ -246,6 +252,17 @@ def symmetry_residual_mm(vertices_mm: NDArray[np.float64], T: NDArray[np.float64
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     mapped = transform_points(vertices_mm, T[:3, :3], T[:3, 3])
     dist, _ = cKDTree(vertices_mm).query(mapped)
+    if faces is not None and len(faces):
+        from trimesh.triangles import closest_point
+
+        triangles = vertices_mm[np.asarray(faces, dtype=np.int64)]
+        kk = min(k, len(triangles))
+        _, near = cKDTree(triangles.mean(axis=1)).query(mapped, k=kk)
+        near = near.reshape(len(mapped), kk)
+        points = np.repeat(mapped, kk, axis=0)
+        closest = closest_point(triangles[near.reshape(-1)], points)
+        surface = np.linalg.norm(closest - points, axis=1).reshape(len(mapped), kk).min(axis=1)
+        dist = np.minimum(dist, surface)
     return float(dist.max())
 
 
@@ -286,6 +303,65 @@ def spec_to_model(obj_id: int, spec: DemoObjectSpec) -> DemoModel:
         normals=normals,
         colors=colors,
         info=model_to_info(obj_id, v, spec.symmetry),
+    )
+
+
+def _symmetry_invariant_coords(p: NDArray[np.float64], symmetry: str) -> NDArray[np.float64]:
+    """Coordinates (V, D) that every symmetry of ``symmetry`` leaves unchanged, so a colour field
+    built on them keeps the object's declared (visual) symmetries true."""
+    if symmetry == "revolution_z":  # continuous about z + 180° about x: radius and |z|
+        return np.stack([np.hypot(p[:, 0], p[:, 1]), np.abs(p[:, 2])], axis=1)
+    if symmetry == "box":  # 180° about x, y and z: |x|, |y|, |z|
+        return np.abs(p)
+    if symmetry != "none":
+        raise ValueError(f"symmetry {symmetry!r}: expected 'none', 'box' or 'revolution_z'")
+    return p
+
+
+def procedural_colors(
+    vertices_mm: NDArray[np.float64], symmetry: str = "none", seed: int = 0, n_waves: int = 3
+) -> NDArray[np.uint8]:
+    """A smooth random colour field on the model surface: (V, 3) uint8 for vertices (V, 3) mm.
+
+    Each channel is a sum of ``n_waves`` plane waves of about one period across the object (model
+    frame, scaled by half the largest extent), so every surface region gets its own hue, as on a
+    printed product (YCB-V style) instead of a flat paint. Built on symmetry-invariant coordinates,
+    so symmetric objects stay visually symmetric. Deterministic in ``seed``."""
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+        raise ValueError(f"vertices_mm must be a non-empty (V, 3) array; got shape {v.shape}")
+    half = 0.5 * float(np.max(v.max(axis=0) - v.min(axis=0)))
+    f = _symmetry_invariant_coords(v / max(half, 1e-9), symmetry)
+    rng = np.random.default_rng([int(seed), 7001])
+    dirs = rng.normal(size=(3, n_waves, f.shape[1]))
+    dirs /= np.linalg.norm(dirs, axis=2, keepdims=True)
+    freq = rng.uniform(2.0, 4.0, size=(3, n_waves, 1))  # rad per half-extent: ~0.5-1 period across
+    phase = rng.uniform(0.0, 2 * np.pi, size=(3, n_waves))
+    waves = np.sin(np.einsum("cwd,vd->vcw", dirs * freq, f) + phase[None])
+    level = 0.5 + 0.5 * np.clip(waves.sum(axis=2) / np.sqrt(n_waves), -1.0, 1.0)
+    return np.round(25.0 + 205.0 * level).astype(np.uint8)
+
+
+def model_to_procedural_texture(model: DemoModel, symmetry: str, seed: int, max_edge_mm: float = 5.0) -> DemoModel:
+    """The model subdivided until no edge is longer than ``max_edge_mm`` (so vertex colours can
+    carry the pattern; midpoints only, so the bounding box and diameter are unchanged) and painted
+    with :func:`procedural_colors`. ``models_info`` is recomputed for the new vertices."""
+    import trimesh
+
+    if not max_edge_mm > 0:
+        raise ValueError(f"max_edge_mm must be > 0; got {max_edge_mm}")
+    v, f = trimesh.remesh.subdivide_to_size(model.vertices_mm, model.faces, max_edge=max_edge_mm, max_iter=12)
+    v = np.asarray(v, dtype=np.float32).astype(np.float64)
+    f = np.asarray(f, dtype=np.int64)
+    normals = np.asarray(trimesh.Trimesh(v, f, process=False).vertex_normals, dtype=np.float64)
+    return DemoModel(
+        obj_id=model.obj_id,
+        name=model.name,
+        vertices_mm=v,
+        faces=f,
+        normals=normals.astype(np.float32).astype(np.float64),
+        colors=procedural_colors(v, symmetry, seed),
+        info=model_to_info(model.obj_id, v, symmetry),
     )
 
 

@@ -10,6 +10,11 @@ Two variants, chosen with ``kind``:
   |sigmoid(code) - bit| over the entries of the points inside the predicted mask (0 when
   the predicted mask is empty).
 
+``bit_weight_decay`` gamma < 1 weights bit j by gamma^j (normalised to mean 1): the coarse bits,
+which the hierarchical solver needs first, get most of the gradient early in training, and the
+fine bits (noise to a young network) inflate Adam's second moments less. 1.0 (default) is the
+original's uniform BCE.
+
 ``code_mask`` chooses the points of the code loss: ``"predicted"`` (both sources),
 ``"gt"`` (the visible GT mask, a fix that helps early training, ZebraPose issue #30) or
 ``"none"``.
@@ -79,6 +84,7 @@ def hipose_loss(
     kind: LossKind = "bce",
     alpha: float = 3.0,
     code_mask: CodeMask = "predicted",
+    bit_weight_decay: float = 1.0,
 ) -> LossTerms:
     """Loss for mask_logit (B, 1, N), code_logit (B, n_bits, N), mask_gt (B, 1, N) or (B, N)
     in {0, 1}, code_gt (B, n_bits, N) in {0, 1}. Computed in float32 (safe under autocast)."""
@@ -97,6 +103,8 @@ def hipose_loss(
         raise ValueError(f"loss kind must be 'bce' or 'l1'; got {kind!r}")
     if code_mask not in ("predicted", "gt", "none"):
         raise ValueError(f"code_mask must be 'predicted', 'gt' or 'none'; got {code_mask!r}")
+    if not 0.0 < bit_weight_decay <= 1.0:
+        raise ValueError(f"bit_weight_decay must be in (0, 1]; got {bit_weight_decay!r}")
     mask_logit, code_logit = mask_logit.float(), code_logit.float()
     mask_gt, code_gt = mask_gt.float(), code_gt.float()
     mask_prob = torch.sigmoid(mask_logit)
@@ -107,10 +115,17 @@ def hipose_loss(
         sel = mask_gt
     else:
         sel = torch.ones_like(mask_gt)
+    bit_w = None
+    if bit_weight_decay != 1.0:
+        n_bits = code_logit.shape[1]
+        bit_w = bit_weight_decay ** torch.arange(n_bits, dtype=torch.float32, device=code_logit.device)
+        bit_w = (bit_w * (n_bits / bit_w.sum())).view(1, n_bits, 1)
     if kind == "bce":
-        loss_code = F.binary_cross_entropy_with_logits(sel * code_logit, code_gt)
+        loss_code = F.binary_cross_entropy_with_logits(sel * code_logit, code_gt, weight=bit_w)
     else:
         weights = sel.expand_as(code_logit)
         err = (torch.sigmoid(code_logit) - code_gt).abs() * weights
+        if bit_w is not None:
+            err = err * bit_w
         loss_code = err.sum() / weights.sum().clamp_min(1.0)
     return LossTerms(loss_mask + alpha * loss_code, loss_mask, loss_code)

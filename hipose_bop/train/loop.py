@@ -153,6 +153,7 @@ def batch_to_loss(
         kind=config.loss.kind,
         alpha=config.loss.alpha,
         code_mask=config.loss.code_mask,  # type: ignore[arg-type]
+        bit_weight_decay=float(config.loss.bit_weight_decay),
     )
     return terms, mask_logit, code_logit
 

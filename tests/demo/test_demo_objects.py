@@ -15,7 +15,9 @@ from hipose_bop.data.demo_objects import (
     asset_path,
     model_to_info,
     model_to_ply,
+    model_to_procedural_texture,
     model_to_stable_poses,
+    procedural_colors,
     spec_to_model,
     symmetry_residual_mm,
     vertices_to_diameter_mm,
@@ -147,3 +149,36 @@ def test_bad_specs():
                                         axes=(1, 0, 2)))
     with pytest.raises(ValueError, match="symmetry"):
         model_to_info(1, np.zeros((4, 3)) + np.arange(4)[:, None], symmetry="mirror")
+
+
+@pytest.mark.parametrize("name", ["jenga_block", "cylinder", "duck"])
+def test_procedural_texture(models, name):
+    obj_id, spec = _spec(name)
+    base = models[name]
+    tex = model_to_procedural_texture(base, spec.symmetry, seed=7, max_edge_mm=5.0)
+    edges = tex.vertices_mm[tex.faces[:, [0, 1, 2]]] - tex.vertices_mm[tex.faces[:, [1, 2, 0]]]
+    assert np.linalg.norm(edges, axis=2).max() <= 5.0 + 1e-4  # subdivided to the requested edge length
+    assert len(tex.vertices_mm) > len(base.vertices_mm) and tex.colors.shape == tex.vertices_mm.shape
+    # Midpoints only: the box, the diameter and the symmetries of models_info are unchanged.
+    assert tex.info.diameter_mm == pytest.approx(base.info.diameter_mm, rel=1e-9)
+    np.testing.assert_allclose(tex.info.size_xyz_mm, base.info.size_xyz_mm, atol=1e-4)
+    np.testing.assert_array_equal(tex.info.symmetries_discrete, base.info.symmetries_discrete)
+    assert len(np.unique(tex.colors, axis=0)) > 50  # a pattern, not a flat paint
+    again = model_to_procedural_texture(base, spec.symmetry, seed=7, max_edge_mm=5.0)
+    np.testing.assert_array_equal(again.colors, tex.colors)  # deterministic in the seed
+    other = model_to_procedural_texture(base, spec.symmetry, seed=8, max_edge_mm=5.0)
+    assert not np.array_equal(other.colors, tex.colors)
+    # The colour field respects the declared symmetries, so they stay visual symmetries too.
+    for S in tex.info.symmetries_discrete:
+        moved = tex.vertices_mm @ S[:3, :3].T + S[:3, 3]
+        colors_moved = procedural_colors(moved, spec.symmetry, 7).astype(int)
+        diff = colors_moved - procedural_colors(tex.vertices_mm, spec.symmetry, 7)
+        assert np.abs(diff).max() <= 1
+        assert symmetry_residual_mm(tex.vertices_mm, S, tex.faces) < 1e-3 * tex.info.diameter_mm  # as validated
+
+
+def test_procedural_colors_bad_input():
+    with pytest.raises(ValueError, match="vertices_mm"):
+        procedural_colors(np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="symmetry"):
+        procedural_colors(np.ones((4, 3)), symmetry="cone")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -303,8 +305,12 @@ def test_occlusion_precision_with_plane_behind_camera(reversed_z: bool) -> None:
         assert hidden < solo.sum()  # classic z-buffer: may lose some pixels, must not lose the box
 
 
-def test_forked_child_is_refused_and_spawned_child_renders() -> None:
+def test_forked_child_is_refused_and_spawned_child_renders(monkeypatch: pytest.MonkeyPatch) -> None:
     import multiprocessing as mp
+
+    # The spawned child imports this module by name: make the repository root importable there
+    # also when pytest runs as a script (it then does not put the root on sys.path).
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2]))
 
     Renderer(32, 32).close()  # the parent's context exists before the fork
     with mp.get_context("fork").Pool(1) as pool:
