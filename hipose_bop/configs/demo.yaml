@@ -1,11 +1,13 @@
 # Demo preset: trains on the generated demo dataset (datasets/demo, `hipose_bop.data.demo`) on
 # 2 CPU cores in about 10 minutes. One reduced network (network preset `demo`: ConvNeXt-atto,
-# narrow decoder and point branch) for all demo objects, smaller crops (128 px, 1024 points)
-# a higher learning rate (2e-3), lighter colour augmentation (p 0.5) and no depth augmentation
-# so that 500 steps learn something; the code loss is masked by the GT visible mask (the
-# predicted mask is random early on). Otherwise as the paper preset (BCE code loss, alpha 3).
-# Measured (2 shared CPU cores, load ~3.5): 500 steps in 9 min 11 s; held-out mask accuracy
-# 0.968, bit accuracy 0.513 (bit 0: 0.534): the mask is learned, the codes barely (chance 0.5).
+# narrow decoder and point branch) for all demo objects, from scratch (no pretrained weights can
+# be downloaded), smaller crops (128 px, 1024 points), lighter colour augmentation (p 0.5), no
+# depth augmentation, the code loss on the GT visible mask (the predicted mask is random early on),
+# a higher learning rate (5e-3) and coarse-first bit weights (bit j weighted 0.6^j, mean 1): with
+# uniform weights and lr 2e-3 the codes stayed at chance within 500 steps. Otherwise as the paper
+# preset (BCE code loss, alpha 3). Measured on the default demo dataset (procedural textures),
+# 2 shared CPU cores: 500 steps in ~8.5 min; held-out mask accuracy 0.954, bit 0 0.758, bits 0-3
+# 0.654 (chance 0.5) (lr 2e-3 / uniform: bit 0 0.624, bits 0-3 0.597).
 name: demo
 device: auto
 # One intra-op thread + one data worker fill 2 cores; 2 threads were 10x slower per step on a
@@ -41,9 +43,10 @@ loss:
   kind: bce
   alpha: 3.0
   code_mask: gt
+  bit_weight_decay: 0.6
 optim:
   name: adam
-  lr: 2.0e-3
+  lr: 5.0e-3
   weight_decay: 0.0
   grad_clip_norm: null
   amp: true

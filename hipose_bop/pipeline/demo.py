@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -91,17 +92,24 @@ def _train(config: DemoRunConfig, dataset: BopDataset) -> Path:
     train_config = load_config(config.train_preset, overrides)
     run_dir = Path(out_dir) / (train_config.logging.run_name or train_config.name)
     final = run_dir / "model_final.pt"
-    done = run_dir / "demo_train_config.json"
+    stamp = run_dir / "demo_train_config.json"  # the config this run folder was started with
     wanted = json.dumps(dataclasses.asdict(train_config), sort_keys=True, default=str)
-    if final.is_file() and done.is_file() and done.read_text() == wanted:
-        _log(f"trained model found: {final}")
-        return final
-    # Otherwise (new, interrupted or changed, e.g. more iterations) resume from the newest checkpoint.
+    if stamp.is_file() and stamp.read_text() == wanted:
+        if final.is_file():
+            _log(f"trained model found: {final}")
+            return final
+        _log("resuming the interrupted training from its newest checkpoint")
+    else:
+        if run_dir.exists():
+            # Checkpoints of another config (or of an unknown one) must not be resumed.
+            _log(f"training config changed: starting afresh (removing {run_dir})")
+            shutil.rmtree(run_dir)
+        run_dir.mkdir(parents=True)
+        with atomic_write(stamp) as handle:
+            handle.write(wanted)
     _log(f"training the '{config.train_preset}' preset ({train_config.schedule.iterations} iterations, "
          f"batch {train_config.schedule.batch_size}); resumable")
     run_dir = Path(train(train_config, resume=True))
-    with atomic_write(done) as handle:
-        handle.write(wanted)
     return run_dir / "model_final.pt"
 
 

@@ -9,6 +9,7 @@ interrupted run resumes where it stopped.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from collections.abc import Iterable, Mapping
@@ -134,6 +135,48 @@ def load_image_predictions(out_dir: str | Path, scene_id: int, im_id: int) -> Im
                             [float(t) for t in meta["predict_times_s"]], int(meta["skipped"]))
 
 
+def _network_fingerprint(network: TrainedNetwork) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps([network.obj_ids, network.crop_size, network.n_points, network.padding,
+                         network.color_order]).encode())
+    for name, tensor in network.model.state_dict().items():
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _inputs_fingerprint(dataset: BopDataset, split: str, detections: DetectionSet,
+                        networks: Mapping[int, TrainedNetwork], seed: int, device: str) -> dict[str, object]:
+    """What the saved predictions depend on: the weights (by content), detections, data and seed."""
+    det = hashlib.sha256()
+    for d in detections.detections:
+        det.update(np.asarray([d.scene_id, d.im_id, d.obj_id, d.score, *d.bbox_xywh], dtype=np.float64).tobytes())
+    by_weights: dict[int, str] = {}
+    fingerprints: dict[int, str] = {}
+    for obj_id, network in sorted(networks.items()):
+        key = id(network)  # one network may serve several objects: hash it once
+        if key not in by_weights:
+            by_weights[key] = _network_fingerprint(network)
+        fingerprints[obj_id] = by_weights[key]
+    return {"dataset": str(Path(dataset.path).resolve()), "split": split, "seed": int(seed), "device": str(device),
+            "detections": det.hexdigest(), "networks": {str(k): v for k, v in fingerprints.items()}}
+
+
+def _reset_if_stale(out_dir: Path, fingerprint: dict[str, object]) -> None:
+    """Keep saved per-image predictions only if they were made from the same inputs (resume);
+    otherwise remove them, so a new checkpoint or detection file is never answered from old files."""
+    folder = out_dir / "predictions"
+    stamp = folder / "inputs.json"
+    if stamp.is_file() and load_json(stamp) == fingerprint:
+        return
+    if folder.is_dir():
+        for path in list(folder.glob("*_*.npz")) + list(folder.glob("*_*.json")):
+            path.unlink()
+    folder.mkdir(parents=True, exist_ok=True)
+    with atomic_write(stamp) as handle:
+        json.dump(fingerprint, handle, indent=1)
+
+
 def predict_split(
     dataset: BopDataset,
     split: str,
@@ -146,10 +189,13 @@ def predict_split(
     progress: bool = True,
 ) -> list[ImagePredictions]:
     """Predict every detection of every image (default: the images of ``detections``) whose object
-    has a network; resumes from ``out_dir/predictions``. Returns all images' outputs, in order."""
+    has a network; resumes from ``out_dir/predictions`` when those files were made from the same
+    weights, detections, dataset, split, seed and device (``predictions/inputs.json``), else starts
+    afresh. Returns all images' outputs, in order."""
     from tqdm import tqdm
 
     out_dir = Path(out_dir)
+    _reset_if_stale(out_dir, _inputs_fingerprint(dataset, split, detections, networks, seed, device))
     keys = sorted(set(images) if images is not None else set(detections.image_times_s) | set(detections.by_image()))
     builders = _builders(networks)
     by_image = detections.by_image()

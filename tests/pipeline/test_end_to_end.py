@@ -78,6 +78,28 @@ def test_rerun_resumes_from_saved_predictions(tiny_run: dict) -> None:
     assert first is not None and len(first.predict_times_s) == len(first.predictions)
 
 
+def test_predictions_are_redone_when_the_weights_change(tiny_run: dict, tmp_path: Path) -> None:
+    import torch
+
+    from hipose_bop.data import BopDataset
+    from hipose_bop.pipeline import load_run_detections, predict_split
+    from hipose_bop.train.export import load_trained_network
+
+    dataset = BopDataset(tiny_run["datasets"], "demo")
+    detections = load_run_detections(dataset, "test", "gt", gt_jitter_seed=0)
+    network = load_trained_network(tiny_run["checkpoint"])
+    networks = {obj_id: network for obj_id in network.obj_ids}
+    first = predict_split(dataset, "test", detections, networks, tmp_path, progress=False)
+    stamp = (tmp_path / "predictions" / "inputs.json").read_text()
+    again = predict_split(dataset, "test", detections, networks, tmp_path, progress=False)  # resumed from disk
+    assert [p.predict_times_s for p in again] == [p.predict_times_s for p in first]
+    with torch.no_grad():
+        next(network.model.parameters()).add_(0.5)  # another checkpoint: the saved files must not be reused
+    changed = predict_split(dataset, "test", detections, networks, tmp_path, progress=False)
+    assert (tmp_path / "predictions" / "inputs.json").read_text() != stamp
+    assert [p.predict_times_s for p in changed] != [p.predict_times_s for p in first]
+
+
 def test_cli_check_submission_and_evaluate(tiny_run: dict, capsys: pytest.CaptureFixture[str]) -> None:
     path = tiny_run["summary"].csv_paths["A2"]
     assert cli_main(["check-submission", str(path)]) == 0
