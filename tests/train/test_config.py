@@ -74,3 +74,10 @@ def test_override_scientific_notation_is_a_number() -> None:
     from hipose_bop.train.config import load_config
 
     assert load_config("demo", ["optim.lr=4e-3"]).optim.lr == 0.004
+
+
+def test_bit_weight_decay_config() -> None:
+    assert load_config("lmo").loss.bit_weight_decay == 1.0  # paper preset: the original's uniform BCE
+    assert load_config("demo").loss.bit_weight_decay == 0.6
+    with pytest.raises(ValueError, match="bit_weight_decay"):
+        load_config("demo", ["loss.bit_weight_decay=0"])

@@ -80,3 +80,28 @@ def test_head_split_and_object_selection() -> None:
         split_head_output(torch.zeros(2, 5, 3))
     with pytest.raises(ValueError, match="multiple"):
         select_object_outputs(torch.zeros(1, 20, 3), torch.tensor([0]), 17)
+
+
+def test_bit_weight_decay_weights_coarse_bits_first() -> None:
+    B, n_bits, N = 2, 16, 50
+    g = torch.Generator().manual_seed(3)
+    mask_logit = torch.randn(B, 1, N, generator=g)
+    code_logit = torch.randn(B, n_bits, N, generator=g)
+    mask_gt = torch.ones(B, 1, N)
+    code_gt = (torch.rand(B, n_bits, N, generator=g) > 0.5).float()
+    uniform = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, code_mask="none")
+    same = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, code_mask="none", bit_weight_decay=1.0)
+    assert float(same.code) == float(uniform.code)  # 1.0 is the original's uniform BCE
+    gamma = 0.6
+    weighted = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, code_mask="none", bit_weight_decay=gamma)
+    per_bit = torch.nn.functional.binary_cross_entropy_with_logits(code_logit, code_gt, reduction="none").mean((0, 2))
+    w = gamma ** torch.arange(n_bits, dtype=torch.float32)
+    w = w * n_bits / w.sum()
+    assert float(weighted.code) == pytest.approx(float((w * per_bit).mean()), rel=1e-6)
+    # A wrong coarse bit costs more than a wrong fine bit.
+    l1 = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, kind="l1", code_mask="none", bit_weight_decay=gamma)
+    err = (torch.sigmoid(code_logit) - code_gt).abs().mean((0, 2))
+    assert float(l1.code) == pytest.approx(float((w * err).sum() / n_bits), rel=1e-6)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="bit_weight_decay"):
+            hipose_loss(mask_logit, code_logit, mask_gt, code_gt, bit_weight_decay=bad)
