@@ -90,7 +90,7 @@ def main() -> int:
             from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
 
             per_scene = min(50, args.generate_images)
-            config = DemoConfig.preset("default", name="demo_evalbench", seed=3, n_train_scenes=0,
+            config = DemoConfig.preset("default", name="demoevalbench", seed=3, n_train_scenes=0,
                                        n_test_scenes=-(-args.generate_images // per_scene),
                                        test_images_per_scene=per_scene)
             generate_demo_dataset(generated, config, progress=True)
