@@ -23,6 +23,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
+from common import prism_mesh  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
 from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
@@ -41,15 +42,6 @@ TARGET_MS = {"mssd_630": 10.0, "mspd_630": 20.0, "mssd_630_can30k": 10.0, "mspd_
              "adi_can30k": 5.0, "vsd_10tau_no_render": 10.0, "vsd_10tau_with_render": 10.0,
              "adi": 5.0, "adi_can30k_rot0.2deg": 5.0, "adi_can30k_rot1deg": 5.0, "adi_can30k_rot5deg": 5.0,
              "adi_can30k_rot20deg": 5.0}
-
-
-def prism_mesh(target_vertices: int = 30000) -> trimesh.Trimesh:
-    """A 16-gon prism (radius 45 mm, height 100 mm) subdivided to about ``target_vertices``."""
-    mesh = trimesh.creation.cylinder(radius=45.0, height=100.0, sections=16)
-    while len(mesh.vertices) < target_vertices:
-        v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
-        mesh = trimesh.Trimesh(v, f, process=False)
-    return mesh
 
 
 def time_call(fn: Callable[[], object], repeats: int) -> tuple[float, float]:

@@ -28,6 +28,8 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from common import prism_mesh  # noqa: E402
+
 from hipose_bop.data import load_mesh  # noqa: E402
 from hipose_bop.data.gt_info import compute_gt_info_for_image  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
@@ -68,18 +70,6 @@ def _add_pybullet_meshes(renderer: Renderer) -> list[tuple[int, str, int]]:
         renderer.add_trimesh(obj_id, mesh, scale_to_mm=size_mm / extent)
         added.append((obj_id, name, len(mesh.faces)))
     return added
-
-
-def prism_mesh(target_vertices: int = 30000):
-    """The 16-gon prism of benchmarks/bench_metrics.py (radius 45 mm, height 100 mm), subdivided to about
-    ``target_vertices`` (replicated, not imported: that script imports the metrics stack)."""
-    import trimesh
-
-    mesh = trimesh.creation.cylinder(radius=45.0, height=100.0, sections=16)
-    while len(mesh.vertices) < target_vertices:
-        v, f = trimesh.remesh.subdivide(mesh.vertices, mesh.faces)
-        mesh = trimesh.Trimesh(v, f, process=False)
-    return mesh
 
 
 def _timed_min(fn: Callable[[], object], repeats: int) -> tuple[float, float]:

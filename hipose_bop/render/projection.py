@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "validate_mesh",
     "intrinsics_to_clip_matrix",
     "intrinsics_to_reversed_z_clip_matrix",
     "pose_to_model_view",
@@ -19,6 +20,20 @@ __all__ = [
     "corners_to_near_far_mm",
     "validate_K",
 ]
+
+
+def validate_mesh(obj_id: int, vertices_mm: ArrayLike, faces: ArrayLike) -> tuple[NDArray[np.float64], NDArray]:
+    """(vertices (V, 3) float64 mm, faces (F, 3) integer) of a mesh to add, or a ValueError naming
+    the object and the expected form (finite vertices, V >= 3, F >= 1, indices inside [0, V))."""
+    v = np.asarray(vertices_mm, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3 or not np.all(np.isfinite(v)):
+        raise ValueError(f"add_object({obj_id}): vertices_mm must be finite (V>=3, 3); got {v.shape}")
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0 or not np.issubdtype(f.dtype, np.integer):
+        raise ValueError(f"add_object({obj_id}): faces must be integer (F>=1, 3); got {f.shape} {f.dtype}")
+    if f.min() < 0 or f.max() >= v.shape[0]:
+        raise ValueError(f"add_object({obj_id}): face indices must lie in [0, {v.shape[0]})")
+    return v, f
 
 
 def validate_K(K: ArrayLike, name: str = "K") -> NDArray[np.float64]:

@@ -47,7 +47,13 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hipose_bop.render.projection import bbox_corners_mm, corners_to_near_far_mm, pose_to_model_view, validate_K
+from hipose_bop.render.projection import (
+    bbox_corners_mm,
+    corners_to_near_far_mm,
+    pose_to_model_view,
+    validate_K,
+    validate_mesh,
+)
 
 __all__ = ["CpuDepthRenderer", "NearPlaneError", "NEAR_MM"]
 
@@ -186,14 +192,7 @@ class CpuDepthRenderer:
         """Keep a triangle mesh: vertices_mm (V, 3) finite, in mm; faces (F, 3) integer indices into them.
         Replaces an object with the same id. Vertices no face uses are dropped (they are never drawn)."""
         obj_id = int(obj_id)
-        v = np.asarray(vertices_mm, dtype=np.float64)
-        if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3 or not np.all(np.isfinite(v)):
-            raise ValueError(f"add_object({obj_id}): vertices_mm must be finite (V>=3, 3); got {v.shape}")
-        f = np.asarray(faces)
-        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0 or not np.issubdtype(f.dtype, np.integer):
-            raise ValueError(f"add_object({obj_id}): faces must be integer (F>=1, 3); got {f.shape} {f.dtype}")
-        if f.min() < 0 or f.max() >= v.shape[0]:
-            raise ValueError(f"add_object({obj_id}): face indices must lie in [0, {v.shape[0]})")
+        v, f = validate_mesh(obj_id, vertices_mm, faces)
         used, remapped = np.unique(f, return_inverse=True)
         self._objects[obj_id] = _CpuObject(
             xyz=np.ascontiguousarray(v[used].T),

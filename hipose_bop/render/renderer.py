@@ -39,6 +39,7 @@ from hipose_bop.render.projection import (
     intrinsics_to_reversed_z_clip_matrix,
     pose_to_model_view,
     validate_K,
+    validate_mesh,
 )
 
 __all__ = [
@@ -250,14 +251,7 @@ class Renderer:
         """
         self._current()
         obj_id = int(obj_id)
-        v = np.asarray(vertices_mm, dtype=np.float64)
-        if v.ndim != 2 or v.shape[1] != 3 or v.shape[0] < 3 or not np.all(np.isfinite(v)):
-            raise ValueError(f"add_object({obj_id}): vertices_mm must be finite (V>=3, 3); got {v.shape}")
-        f = np.asarray(faces)
-        if f.ndim != 2 or f.shape[1] != 3 or f.shape[0] == 0 or not np.issubdtype(f.dtype, np.integer):
-            raise ValueError(f"add_object({obj_id}): faces must be integer (F>=1, 3); got {f.shape} {f.dtype}")
-        if f.min() < 0 or f.max() >= v.shape[0]:
-            raise ValueError(f"add_object({obj_id}): face indices must lie in [0, {v.shape[0]})")
+        v, f = validate_mesh(obj_id, vertices_mm, faces)
         if shading not in _SHADING:
             raise ValueError(f"add_object({obj_id}): shading must be one of {sorted(_SHADING)}; got {shading!r}")
         if (uv is None) != (texture is None):

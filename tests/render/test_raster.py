@@ -17,6 +17,7 @@ from scipy.spatial import ConvexHull
 from hipose_bop.geometry import axis_angle_to_matrix, project_points, transform_points
 from hipose_bop.render import CpuDepthRenderer, NearPlaneError, Renderer
 from hipose_bop.render import raster as raster_module
+from hipose_bop.render.reference import raycast_first_hits
 
 W, H = 640, 480
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
@@ -100,28 +101,8 @@ def _box_ray_depth(R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def _raycast(verts_c: np.ndarray, faces: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Moller-Trumbore in float64 from the camera centre along dirs (N, 3) (z = 1): (nearest hit depth, 0 on
-    a miss; number of faces hit). Independent of the rasteriser (no projection, no edge functions)."""
-    tri = verts_c[faces]
-    uv = tri[..., :2] / tri[..., 2:3]
-    lo, hi = uv.min(1), uv.max(1)
-    depth, hits = np.zeros(len(dirs)), np.zeros(len(dirs), int)
-    for k, d in enumerate(dirs):
-        cand = np.nonzero(np.all((lo <= d[:2]) & (d[:2] <= hi), axis=1))[0]
-        if cand.size == 0:
-            continue
-        v0, e1, e2 = tri[cand, 0], tri[cand, 1] - tri[cand, 0], tri[cand, 2] - tri[cand, 0]
-        p = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, p)
-        inv = 1.0 / np.where(np.abs(det) > 1e-12, det, np.nan)
-        s = -v0
-        b1 = np.einsum("ij,ij->i", s, p) * inv
-        q = np.cross(s, e1)
-        b2 = (q @ d) * inv
-        dist = np.einsum("ij,ij->i", e2, q) * inv
-        ok = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (dist > 0)
-        if ok.any():
-            depth[k], hits[k] = np.min(np.where(ok, dist, np.inf)), ok.sum()
+    """(nearest hit depth, 0 on a miss; number of faces hit) of the independent reference ray caster."""
+    _, depth, hits = raycast_first_hits(verts_c, faces, dirs)
     return depth, hits
 
 

@@ -12,6 +12,7 @@ from scipy.spatial import ConvexHull
 
 from hipose_bop.geometry import axis_angle_to_matrix, project_points, transform_points
 from hipose_bop.render import DirectionalLight, Lighting, PointLight, Renderer
+from hipose_bop.render.reference import raycast_first_hits
 
 W, H = 640, 480
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
@@ -86,36 +87,6 @@ def test_integer_sampling_would_differ(renderer: Renderer) -> None:
     assert (integer_mask.reshape(H, W) != (depth > 0)).sum() > 20
 
 
-def _raycast_first_hits(
-    verts_c: np.ndarray, faces: np.ndarray, dirs: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Moller-Trumbore from the camera centre along dirs (N, 3) with dirs z = 1: (face id, depth) of the
-    nearest hit, (-1, 0) on a miss. Triangles are pre-filtered by their projected 2D box."""
-    tri = verts_c[faces]  # (F, 3, 3)
-    uv = tri[..., :2] / tri[..., 2:3]  # normalised image coords of the corners
-    lo, hi = uv.min(1), uv.max(1)
-    ids = np.full(len(dirs), -1, np.int64)
-    depth = np.zeros(len(dirs))
-    for k, d in enumerate(dirs):  # a few hundred rays; each step is vectorised over the candidates
-        cand = np.nonzero(np.all((lo <= d[:2]) & (d[:2] <= hi), axis=1))[0]
-        if cand.size == 0:
-            continue
-        v0, e1, e2 = tri[cand, 0], tri[cand, 1] - tri[cand, 0], tri[cand, 2] - tri[cand, 0]
-        p = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, p)
-        inv = 1.0 / np.where(np.abs(det) > 1e-12, det, np.nan)
-        s = -v0
-        b1 = np.einsum("ij,ij->i", s, p) * inv
-        q = np.cross(s, e1)
-        b2 = (q @ d) * inv
-        dist = np.einsum("ij,ij->i", e2, q) * inv
-        ok = (b1 >= 0) & (b2 >= 0) & (b1 + b2 <= 1) & (dist > 0)
-        if ok.any():
-            best = np.argmin(np.where(ok, dist, np.inf))
-            ids[k], depth[k] = cand[best], dist[best]
-    return ids, depth
-
-
 def test_face_ids_match_raycasting(lmo_can_mesh) -> None:
     r = Renderer(W, H)
     r.add_object(5, lmo_can_mesh.vertices_mm, lmo_can_mesh.faces)
@@ -134,7 +105,7 @@ def test_face_ids_match_raycasting(lmo_can_mesh) -> None:
     js, is_ = js[pick], is_[pick]
     dirs = np.stack([is_ + 0.5, js + 0.5, np.ones(len(js))], 1) @ np.linalg.inv(K).T
     verts_c = transform_points(lmo_can_mesh.vertices_mm, R, t)
-    ray_ids, ray_depth = _raycast_first_hits(verts_c, lmo_can_mesh.faces, dirs)
+    ray_ids, ray_depth, _ = raycast_first_hits(verts_c, lmo_can_mesh.faces, dirs)
     agree = ray_ids == face_ids[js, is_]
     # A ray through a shared edge may pick either neighbour; it must still have the same depth.
     assert agree.mean() > 0.97, f"face-id agreement {agree.mean():.3f}"
