@@ -44,6 +44,9 @@ loss:
   alpha: 3.0
   code_mask: gt
   bit_weight_decay: 0.6
+  # BCE, not the original's L1 on the sigmoid: at lr 5e-3 the L1 mask of one object (the jenga
+  # block) saturated (max logit -5, no gradient left) and its 12 test detections all failed.
+  mask_kind: bce
 optim:
   name: adam
   lr: 5.0e-3

@@ -15,6 +15,10 @@ which the hierarchical solver needs first, get most of the gradient early in tra
 fine bits (noise to a young network) inflate Adam's second moments less. 1.0 (default) is the
 original's uniform BCE.
 
+``mask_kind`` "l1" (both sources: L1 between sigmoid(mask) and the visible mask) or "bce"
+(BCE with logits): L1 on a sigmoid has almost no gradient once a logit saturates, and a network
+trained from scratch at a high learning rate can lose an object's mask that way for good.
+
 ``code_mask`` chooses the points of the code loss: ``"predicted"`` (both sources),
 ``"gt"`` (the visible GT mask, a fix that helps early training, ZebraPose issue #30) or
 ``"none"``.
@@ -85,6 +89,7 @@ def hipose_loss(
     alpha: float = 3.0,
     code_mask: CodeMask = "predicted",
     bit_weight_decay: float = 1.0,
+    mask_kind: str = "l1",
 ) -> LossTerms:
     """Loss for mask_logit (B, 1, N), code_logit (B, n_bits, N), mask_gt (B, 1, N) or (B, N)
     in {0, 1}, code_gt (B, n_bits, N) in {0, 1}. Computed in float32 (safe under autocast)."""
@@ -103,12 +108,17 @@ def hipose_loss(
         raise ValueError(f"loss kind must be 'bce' or 'l1'; got {kind!r}")
     if code_mask not in ("predicted", "gt", "none"):
         raise ValueError(f"code_mask must be 'predicted', 'gt' or 'none'; got {code_mask!r}")
+    if mask_kind not in ("l1", "bce"):
+        raise ValueError(f"mask_kind must be 'l1' or 'bce'; got {mask_kind!r}")
     if not 0.0 < bit_weight_decay <= 1.0:
         raise ValueError(f"bit_weight_decay must be in (0, 1]; got {bit_weight_decay!r}")
     mask_logit, code_logit = mask_logit.float(), code_logit.float()
     mask_gt, code_gt = mask_gt.float(), code_gt.float()
     mask_prob = torch.sigmoid(mask_logit)
-    loss_mask = (mask_prob - mask_gt).abs().mean()
+    if mask_kind == "l1":
+        loss_mask = (mask_prob - mask_gt).abs().mean()
+    else:
+        loss_mask = F.binary_cross_entropy_with_logits(mask_logit, mask_gt)
     if code_mask == "predicted":
         sel = (mask_prob > 0.5).float().detach()
     elif code_mask == "gt":

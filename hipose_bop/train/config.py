@@ -100,18 +100,21 @@ class LossConfig:
     """kind: "bce" (original code) or "l1" (paper); alpha: code-loss weight (3);
     code_mask: points of the code loss, "predicted" (both), "gt" or "none";
     bit_weight_decay: bit j of the code loss is weighted gamma^j (normalised to mean 1); 1.0 =
-    uniform, as the original."""
+    uniform, as the original; mask_kind: "l1" (original, on the sigmoid) or "bce" (does not saturate)."""
 
     kind: str = "bce"
     alpha: float = 3.0
     code_mask: str = "predicted"
     bit_weight_decay: float = 1.0
+    mask_kind: str = "l1"
 
     def __post_init__(self) -> None:
         if self.kind not in ("bce", "l1"):
             raise ValueError(f"loss.kind must be 'bce' or 'l1'; got {self.kind!r}")
         if self.code_mask not in ("predicted", "gt", "none"):
             raise ValueError(f"loss.code_mask must be 'predicted', 'gt' or 'none'; got {self.code_mask!r}")
+        if self.mask_kind not in ("l1", "bce"):
+            raise ValueError(f"loss.mask_kind must be 'l1' or 'bce'; got {self.mask_kind!r}")
         if not 0.0 < float(self.bit_weight_decay) <= 1.0:
             raise ValueError(f"loss.bit_weight_decay must be in (0, 1]; got {self.bit_weight_decay!r}")
 

@@ -154,6 +154,7 @@ def batch_to_loss(
         alpha=config.loss.alpha,
         code_mask=config.loss.code_mask,  # type: ignore[arg-type]
         bit_weight_decay=float(config.loss.bit_weight_decay),
+        mask_kind=config.loss.mask_kind,
     )
     return terms, mask_logit, code_logit
 

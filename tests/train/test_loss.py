@@ -105,3 +105,17 @@ def test_bit_weight_decay_weights_coarse_bits_first() -> None:
     for bad in (0.0, 1.5):
         with pytest.raises(ValueError, match="bit_weight_decay"):
             hipose_loss(mask_logit, code_logit, mask_gt, code_gt, bit_weight_decay=bad)
+
+
+def test_bce_mask_kind_does_not_saturate() -> None:
+    mask_logit = torch.full((1, 1, 4), -8.0, requires_grad=True)  # saturated "background" logits
+    mask_gt = torch.ones(1, 1, 4)
+    code_logit, code_gt = torch.zeros(1, 16, 4), torch.zeros(1, 16, 4)
+    l1 = hipose_loss(mask_logit, code_logit, mask_gt, code_gt)
+    (g_l1,) = torch.autograd.grad(l1.mask, mask_logit)
+    bce = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, mask_kind="bce")
+    (g_bce,) = torch.autograd.grad(bce.mask, mask_logit)
+    assert float(bce.mask) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(8.0))), rel=1e-6)
+    assert g_l1.abs().max() < 1e-3 < g_bce.abs().min()  # L1 on the sigmoid has ~no gradient left
+    with pytest.raises(ValueError, match="mask_kind"):
+        hipose_loss(mask_logit, code_logit, mask_gt, code_gt, mask_kind="dice")
