@@ -6,8 +6,9 @@
 # a higher learning rate (5e-3) and coarse-first bit weights (bit j weighted 0.6^j, mean 1): with
 # uniform weights and lr 2e-3 the codes stayed at chance within 500 steps. Otherwise as the paper
 # preset (BCE code loss, alpha 3). Measured on the default demo dataset (procedural textures),
-# 2 shared CPU cores: 500 steps in ~8.5 min; held-out mask accuracy 0.954, bit 0 0.758, bits 0-3
-# 0.654 (chance 0.5) (lr 2e-3 / uniform: bit 0 0.624, bits 0-3 0.597).
+# 2 CPU cores: 500 steps in 5-8.5 min; held-out mask accuracy 0.938, bit 0 0.749, bits 0-3 0.675
+# (chance 0.5) (lr 2e-3 / uniform bits / L1 mask: bit 0 0.624, bits 0-3 0.597). Demo test split:
+# hipose_reference AR 0.122, ADD(-S) 13.3 %; hipose+icp AR 0.218, ADD(-S) 18.3 %.
 name: demo
 device: auto
 # One intra-op thread + one data worker fill 2 cores; 2 threads were 10x slower per step on a
