@@ -115,7 +115,7 @@ def test_bce_mask_kind_does_not_saturate() -> None:
     (g_l1,) = torch.autograd.grad(l1.mask, mask_logit)
     bce = hipose_loss(mask_logit, code_logit, mask_gt, code_gt, mask_kind="bce")
     (g_bce,) = torch.autograd.grad(bce.mask, mask_logit)
-    assert float(bce.mask) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(8.0))), rel=1e-6)
+    assert float(bce.mask.detach()) == pytest.approx(float(torch.nn.functional.softplus(torch.tensor(8.0))), rel=1e-6)
     assert g_l1.abs().max() < 1e-3 < g_bce.abs().min()  # L1 on the sigmoid has ~no gradient left
     with pytest.raises(ValueError, match="mask_kind"):
         hipose_loss(mask_logit, code_logit, mask_gt, code_gt, mask_kind="dice")
