@@ -33,6 +33,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hipose_bop.data import BopDataset  # noqa: E402
+from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.eval import evaluate_bop19  # noqa: E402
 from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
 from hipose_bop.metrics import get_symmetry_transformations  # noqa: E402
@@ -122,13 +123,9 @@ def _bench(args: argparse.Namespace) -> int:
            "per_gt": args.per_gt, "seed": args.seed,
            "bop_toolkit": "estimated from bop_protocol.md §13.1 per-call costs (lower bound; not measured)",
            "rows": rows}
-    path = Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_path = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
+    with atomic_write(args.out) as handle:
         json.dump(out, handle, indent=1)
-    os.replace(tmp_path, path)
-    print(f"wrote {path}")
+    print(f"wrote {args.out}")
     return 0
 
 

@@ -26,6 +26,7 @@ import trimesh  # noqa: E402
 from common import prism_mesh  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
+from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
 from hipose_bop.metrics import PointModel, add, adi, get_symmetry_transformations, mspd, mssd, re, te  # noqa: E402
 from hipose_bop.metrics.nearest import NearestGrid  # noqa: E402
@@ -192,14 +193,6 @@ def run(repeats: int) -> dict[str, object]:
     }
 
 
-def save_json_atomic(path: Path, data: object) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as handle:
-        json.dump(data, handle, indent=1)
-    os.replace(tmp, path)
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=20)
@@ -215,7 +208,8 @@ def main() -> int:
         print(f"{row['call']:32s} {row['median_ms']:10.3f} {row['min_ms']:9.3f} {target:>8s} {ref:>8s}  {ok}")
     for note in result["notes"]:
         print(note)
-    save_json_atomic(Path(args.out), result)
+    with atomic_write(args.out) as handle:
+        json.dump(result, handle, indent=1)
     print(f"wrote {args.out}")
     return 0
 

@@ -10,8 +10,6 @@ absent). Points are in metres as the network sees them (camera frame); solvers c
 
 from __future__ import annotations
 
-import os
-import tempfile
 import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from hipose_bop.data.io import atomic_write
 from hipose_bop.solvers.result import N_BITS, validate_network_arrays
 
 __all__ = ["FORMAT_VERSION", "Prediction", "PredictionFileError", "save_predictions", "load_predictions"]
@@ -101,16 +100,8 @@ def save_predictions(path: str | Path, predictions: Sequence[Prediction]) -> Pat
     }
     for i, prediction in enumerate(predictions):
         arrays.update(_record_to_arrays(i, prediction))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp.npz")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            np.savez_compressed(handle, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "wb") as handle:
+        np.savez_compressed(handle, **arrays)
     return path
 
 

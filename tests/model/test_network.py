@@ -160,17 +160,17 @@ def test_real_lmo_crop_through_the_input_pipeline(lmo_frame_root: Path, network_
 
     import numpy as np
 
-    inputs_mod = pytest.importorskip("hipose_bop.model.inputs")
     from hipose_bop.data import BopDataset
     from hipose_bop.model import build_point_indices
+    from hipose_bop.model.inputs import crop_inputs_to_network_dict, frame_to_crop_inputs
 
     ds = BopDataset(lmo_frame_root, "lmo")
-    crop = inputs_mod.frame_to_crop_inputs(
+    crop = frame_to_crop_inputs(
         ds.rgb("test", 2, 3), ds.depth_mm("test", 2, 3), ds.camera("test", 2, 3).K, (200, 150, 120, 120),
         np.random.default_rng(0),
     )
     net = network_cache("demo")
-    sample = inputs_mod.crop_inputs_to_network_dict(crop, functools.partial(build_point_indices, config=net.config))
+    sample = crop_inputs_to_network_dict(crop, functools.partial(build_point_indices, config=net.config))
     with torch.inference_mode():
         out = net({k: v.unsqueeze(0) for k, v in sample.items()})
     assert out["logits"].shape == (1, 17, 2730)
