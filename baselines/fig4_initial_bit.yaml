@@ -1,6 +1,6 @@
 # Facts only: numbers exactly as printed in the HiPose paper (Lin et al., CVPR 2024), Fig. 4 (pgfplots
 # coordinates). Never our results. Known paper typo kept as printed: holepuncher at bit 15 is 95.96
-# although the printed mean 89.22 matches 94.96 (hipose.md §14.9).
+# although the printed mean 89.22 matches 94.96 (docs/method.md §14.9).
 id: fig4_initial_bit
 title: Default initial bit m_default on LM-O (ADD(-S) per object)
 source: HiPose (CVPR 2024), Figure 4

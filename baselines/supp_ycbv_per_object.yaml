@@ -1,5 +1,5 @@
 # Facts only: numbers exactly as printed in the HiPose paper supplementary (Lin et al., CVPR 2024). Never our results.
-# The printed HiPose mean (97.5 / 95.3) differs from Table 4 (97.6 / 95.5); both kept as printed (hipose.md §14.9).
+# The printed HiPose mean (97.5 / 95.3) differs from Table 4 (97.6 / 95.5); both kept as printed (docs/method.md §14.9).
 id: supp_ycbv_per_object
 title: YCB-V per-object AUC (supplementary)
 source: HiPose (CVPR 2024), supplementary Table (tab:ycbv_full_results_AUC)

@@ -57,7 +57,7 @@ def main() -> int:
           f"{t_validate:.1f} | {result['size_mb']} | {len(problems)} |")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(args.out) as handle:
-        json.dump(result, handle, indent=1, sort_keys=True)
+        json.dump(result, handle, indent=1, sort_keys=True, allow_nan=False)
     return 0 if not problems else 1
 
 

@@ -123,7 +123,7 @@ def main() -> int:
     }
     out = Path(args.out)
     with atomic_write(out) as handle:
-        json.dump(report, handle, indent=1)
+        json.dump(report, handle, indent=1, allow_nan=False)
     print(f"wrote {out}")
     return 0
 

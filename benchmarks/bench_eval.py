@@ -2,7 +2,7 @@
 
 bop_toolkit cannot be installed here (no PyPI release, numpy<2 pin, no internet), so its time for
 the same submission is *estimated*, not measured: every (estimate, GT) pair of the error table costs
-it one VSD call (38.0 ms, 2 renders + distance images, bop_protocol §13.1) plus MSSD and MSPD at its
+it one VSD call (38.0 ms, 2 renders + distance images, docs/bop_rules.md §13.1) plus MSSD and MSPD at its
 measured cost per symmetry and vertex (0.33 / 0.6 ms per symmetry at 29,954 vertices, scaled to the
 model), divided by the number of workers. Its dataset/model loading and scoring are left out, so the
 estimate is a lower bound of its time. Ours is measured end to end (worker start-up, loading,
@@ -39,7 +39,7 @@ from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
 from hipose_bop.metrics import get_symmetry_transformations  # noqa: E402
 from hipose_bop.results import PoseEstimate, save_bop19_csv_atomic  # noqa: E402
 
-BOP_VSD_MS = 38.0  # bop_protocol §13.1, 10 taus, 640x480
+BOP_VSD_MS = 38.0  # docs/bop_rules.md §13.1, 10 taus, 640x480
 BOP_MSSD_MS_PER_SYM = 208.6 / 630  # at 29,954 vertices
 BOP_MSPD_MS_PER_SYM = 393.7 / 630
 BOP_REF_VERTICES = 29954
@@ -121,10 +121,10 @@ def _bench(args: argparse.Namespace) -> int:
               f"{r['bop_toolkit_estimate_s']:10.2f} {r['speedup_vs_estimate']:6.2f} {r['ar']:7.4f}")
     out = {"dataset": args.dataset, "generated_images": args.generate_images, "split": split,
            "per_gt": args.per_gt, "seed": args.seed,
-           "bop_toolkit": "estimated from bop_protocol.md §13.1 per-call costs (lower bound; not measured)",
+           "bop_toolkit": "estimated from docs/bop_rules.md §13.1 per-call costs (lower bound; not measured)",
            "rows": rows}
     with atomic_write(args.out) as handle:
-        json.dump(out, handle, indent=1)
+        json.dump(out, handle, indent=1, allow_nan=False)
     print(f"wrote {args.out}")
     return 0
 

@@ -1,6 +1,6 @@
 """Per-call CPU cost of the BOP pose errors vs the issue's targets and bop_toolkit's reference timings.
 
-Setup as bop_protocol §13.1: a 16-gon prism of about 30k vertices (diameter ~120 mm), LM-O K, 640x480,
+Setup as docs/bop_rules.md §13.1: a 16-gon prism of about 30k vertices (diameter ~120 mm), LM-O K, 640x480,
 pose 700 mm away, estimate 5 deg and (3, -2, 6) mm off; symmetries 16 (discrete), 315 (continuous axis)
 and 630 (continuous + flip). One thread (BLAS / torch limited to 1). Median and min over repeated calls.
 Usage: ``python benchmarks/bench_metrics.py [--repeats 20] [--out reports/bench_metrics.json]``.
@@ -35,7 +35,7 @@ from hipose_bop.metrics.pose_error import vsd_from_depths  # noqa: E402
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
 TAUS = np.arange(0.05, 0.51, 0.05)
 
-# bop_protocol §13.1, run 1 median (ms) on the reference 2-core machine; issue targets (ms).
+# docs/bop_rules.md §13.1, run 1 median (ms) on the reference 2-core machine; issue targets (ms).
 BOP_REF_MS = {"mssd_16": 5.69, "mspd_16": 14.56, "mssd_315": 99.4, "mspd_315": 190.9, "mssd_630": 208.6,
               "mspd_630": 393.7, "vsd_10tau_with_render": 38.0, "render_depth": 9.05, "add": 1.30,
               "adi": 46.9, "re": 0.008, "te": 0.002, "symmetries_630": 5.7}
@@ -187,7 +187,7 @@ def run(repeats: int) -> dict[str, object]:
         "image": [640, 480],
         "repeats": repeats,
         "threads": 1,
-        "bop_toolkit_reference": "bop_protocol.md §13.1 run 1 (2-core reference machine, same setup)",
+        "bop_toolkit_reference": "docs/bop_rules.md §13.1 run 1 (2-core reference machine, same setup)",
         "notes": notes,
         "rows": table,
     }
@@ -209,7 +209,7 @@ def main() -> int:
     for note in result["notes"]:
         print(note)
     with atomic_write(args.out) as handle:
-        json.dump(result, handle, indent=1)
+        json.dump(result, handle, indent=1, allow_nan=False)
     print(f"wrote {args.out}")
     return 0
 

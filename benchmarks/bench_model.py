@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     from hipose_bop.data.io import atomic_write
 
     with atomic_write(args.out) as handle:
-        json.dump(report, handle, indent=2)
+        json.dump(report, handle, indent=2, allow_nan=False)
     print(f"wrote {args.out}")
     return 0
 

@@ -39,7 +39,7 @@ from hipose_bop.render import CpuDepthRenderer, Lighting, PointLight, Renderer, 
 W, H = 640, 480
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
 CAN = REPO / "tests/data/lmo_real_frame/lmo/models_eval/obj_000005.ply"
-# pybullet_data meshes (environment.md §10.1); scaled so that the largest extent is `size_mm`.
+# pybullet_data meshes (docs/install.md §10.1); scaled so that the largest extent is `size_mm`.
 PYBULLET_MESHES = [("duck.obj", 120.0), ("soccerball.obj", 100.0), ("bunny.obj", 110.0),
                    ("objects/mug.obj", 100.0), ("lego/lego.obj", 90.0)]
 
@@ -236,7 +236,7 @@ def main() -> int:
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(args.out) as handle:
-        json.dump(report, handle, indent=1)
+        json.dump(report, handle, indent=1, allow_nan=False)
     print(f"wrote {args.out}")
     return 0
 

@@ -161,7 +161,7 @@ def main() -> int:
             f"{r['median_cpu_ms']:7.2f} {r['median_rot_err_deg']:8.3f} {r['median_trans_err_mm']:9.3f}"
         )
     with atomic_write(args.out) as handle:
-        json.dump(report, handle, indent=2)
+        json.dump(report, handle, indent=2, allow_nan=False)
     print(f"wrote {args.out}")
     return 0
 

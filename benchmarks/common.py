@@ -4,7 +4,7 @@ from __future__ import annotations
 
 
 def prism_mesh(target_vertices: int = 30000):  # -> trimesh.Trimesh
-    """The bop_protocol §13.1 model: a 16-gon prism (radius 45 mm, height 100 mm) subdivided to about
+    """The docs/bop_rules.md §13.1 model: a 16-gon prism (radius 45 mm, height 100 mm) subdivided to about
     ``target_vertices`` vertices."""
     import trimesh
 

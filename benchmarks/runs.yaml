@@ -5,9 +5,14 @@
 # are cached in results/measured/<id>.json with the hash of those inputs.
 #
 # Real data: set HIPOSE_BOP_DATASETS (a BOP datasets root holding lmo/ ...) and, per dataset,
-# HIPOSE_BOP_CHECKPOINTS_<DATASET> (a folder of model_final.pt files or one checkpoint) and
-# optionally HIPOSE_BOP_DETECTIONS_<DATASET> (a detection file; default GT-oracle boxes).
-# Runs of kind `network` on a real dataset are skipped (and said so) while those are not set.
+# HIPOSE_BOP_CHECKPOINTS_<DATASET> (a folder of model_final.pt files or one checkpoint).
+# Detections are those of each table (hipose_bop/pipeline/sources.py): FCOS for Tab. 1, 3, 4 and
+# the BOP'23 default (GDRNPP) for Tab. 5, as files of the HiPose release's hipose/detection_results/
+# copied to <HIPOSE_BOP_DATASETS>/detection_results (or HIPOSE_BOP_DETECTIONS_DIR); a run may name
+# `detections:` (a source, a file, or gt = GT-oracle boxes, marked "oracle") and `image_set:`
+# (bop19, test_all, keyframe). HIPOSE_BOP_DETECTIONS_<DATASET> overrides the detections of a dataset.
+# Runs of kind `network` on a real dataset are skipped (and said so) while those are not set;
+# `hipose-bop reproduce-tables --check-real` lists what each needs, without running anything.
 demo_dataset_preset: default
 runs:
   - id: sim_table1
@@ -54,14 +59,34 @@ runs:
     kind: network
     dataset: lmo               # real LM-O: needs HIPOSE_BOP_DATASETS and HIPOSE_BOP_CHECKPOINTS_LMO
     solvers: [A0, A1, A2, B0, B1, B2, C0]
-    tables: [tab1_ablation, tab3_lmo_add, tab5_bop]
+    tables: [tab1_ablation, tab3_lmo_add]
+    detections: fcos           # CDPN FCOS, PBR only (paper Tab. 3)
+    image_set: test_all        # all 1,214 LM-O test images
+  - id: lmo_bop
+    kind: network
+    dataset: lmo
+    solvers: [A2]
+    tables: [tab5_bop]
+    detections: bop23          # BOP'23 default detections (GDRNPP), as the original's test configs
+    image_set: bop19
   - id: ycbv_network
     kind: network
     dataset: ycbv
     solvers: [A2]
-    tables: [tab4_ycbv_auc, tab5_bop]
+    tables: [tab4_ycbv_auc]
+    detections: fcos           # CDPN FCOS, real + PBR (paper Tab. 4)
+    image_set: keyframe        # the 2,949 PoseCNN keyframes, <datasets>/ycbv/keyframe.txt
+  - id: ycbv_bop
+    kind: network
+    dataset: ycbv
+    solvers: [A2]
+    tables: [tab5_bop]
+    detections: bop23
+    image_set: bop19
   - id: tless_network
     kind: network
     dataset: tless
     solvers: [A2]
     tables: [tab5_bop]
+    detections: bop23
+    image_set: bop19

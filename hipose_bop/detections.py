@@ -1,6 +1,6 @@
 """2D detections: one interface over the detection files HiPose and BOP use, plus filters.
 
-Formats (`bop_protocol.md` §7, `hipose.md` §9.5):
+Formats (`docs/bop_rules.md` §7, `docs/method.md` §9.5):
 
 - ``"dict"``: the HiPose / GDR-Net / FCOS / YOLOX dict keyed ``"scene_id/im_id"`` (no zero padding),
   each value a list of ``{"bbox_est": [x, y, w, h], "obj_id", "score", "time"}``.
@@ -17,11 +17,14 @@ Layer 1: imports only numpy, json, gzip and pycocotools.
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import json
 import math
 import os
 import tempfile
+import warnings
+import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -209,7 +212,39 @@ def _as_bbox(value: Any, path: str, where: str, name: str) -> NDArray[np.float64
     return box
 
 
+def _warn_empty_boxes(detections: Sequence[Detection], wheres: Sequence[str], path: str) -> None:
+    """One warning per file for boxes of zero width or height (kept: filters may drop them)."""
+    empty = [i for i, d in enumerate(detections) if d.bbox_xywh[2] == 0 or d.bbox_xywh[3] == 0]
+    if empty:
+        warnings.warn(f"{path}: {len(empty)} detection(s) with a box of zero width or height "
+                      f"(first: {wheres[empty[0]]}, box {detections[empty[0]].bbox_xywh.tolist()})", stacklevel=3)
+
+
+def _rle_string_counts(counts: str) -> list[int] | None:
+    """Run lengths of a compressed COCO RLE string (pycocotools ``rleFrString``), or None when the
+    string is not a valid encoding (a character outside '0'..'o', or a value cut off at the end)."""
+    runs: list[int] = []
+    value, shift, more = 0, 0, False
+    for char in counts:
+        c = ord(char) - 48
+        if not 0 <= c < 64:
+            return None
+        value |= (c & 0x1F) << shift
+        shift += 5
+        more = bool(c & 0x20)
+        if not more:
+            if c & 0x10:
+                value |= -1 << shift
+            if len(runs) > 2:
+                value += runs[-2]
+            runs.append(value)
+            value, shift = 0, 0
+    return None if more else runs
+
+
 def _as_rle(value: Any, path: str, where: str) -> dict[str, Any] | None:
+    """A COCO RLE dict checked as pycocotools decodes it: size [H, W] of non-negative ints, counts a
+    list of non-negative ints or a compressed string, run lengths summing to H * W."""
     if value is None or (isinstance(value, dict) and not value):
         return None  # BOP's save_coco_results writes {} when there is no mask
     if not isinstance(value, dict) or "counts" not in value or "size" not in value:
@@ -218,24 +253,54 @@ def _as_rle(value: Any, path: str, where: str) -> dict[str, Any] | None:
             f"(polygons are not supported), got {type(value).__name__}"
         )
     size = value["size"]
-    if not isinstance(size, (list, tuple)) or len(size) != 2:
-        raise _fail(path, where, f"segmentation 'size' must be [H, W], got {size!r}")
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in size)):
+        raise _fail(path, where, f"segmentation 'size' must be [H, W] with non-negative integers, got {size!r}")
+    height, width = int(size[0]), int(size[1])
     counts = value["counts"]
-    if not isinstance(counts, (str, list)):
+    if isinstance(counts, str):
+        runs = _rle_string_counts(counts)
+        if runs is None:
+            raise _fail(path, where, "segmentation 'counts' is not a valid compressed COCO RLE string "
+                        f"(characters '0'..'o'), got {counts[:40]!r}")
+    elif isinstance(counts, list):
+        if not all(isinstance(v, int) and not isinstance(v, bool) for v in counts):
+            raise _fail(path, where, "segmentation 'counts' list must hold integers")
+        runs = counts
+    else:
         raise _fail(path, where, "segmentation 'counts' must be a string (compressed) or a list of ints")
-    return {"counts": counts, "size": [int(size[0]), int(size[1])]}
+    if any(r < 0 for r in runs) or sum(runs) != height * width:
+        raise _fail(path, where, f"segmentation 'counts' runs must be >= 0 and sum to H * W = {height * width}; "
+                    f"got {len(runs)} runs summing to {sum(runs)}")
+    return {"counts": counts, "size": [height, width]}
 
 
 def _read_json(path: Path) -> Any:
     if not path.is_file():
         raise FileNotFoundError(f"detection file not found: {path}")
-    raw = path.read_bytes()
-    if raw[:2] == b"\x1f\x8b":  # gzip magic, whatever the extension says
-        raw = gzip.decompress(raw)
+    if path.is_dir():
+        raise DetectionFormatError(f"{path}: is a folder; expected a detection JSON file")
     try:
-        return json.loads(raw)
+        raw = path.read_bytes()
+    except OSError as error:
+        raise DetectionFormatError(f"{path}: cannot read the detection file ({error.strerror or error})") from None
+    if path.suffix == ".gz" and raw[:2] != b"\x1f\x8b":
+        raise DetectionFormatError(f"{path}: name ends in .gz but the content is not gzip (expected a gzip stream)")
+    if raw[:2] == b"\x1f\x8b":  # gzip magic, whatever the extension says
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as error:
+            raise DetectionFormatError(f"{path}: truncated or corrupt gzip stream ({error})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise DetectionFormatError(f"{path}: byte {error.start} is not UTF-8; expected UTF-8 JSON") from None
+    try:
+        return json.loads(text[1:] if text.startswith("\ufeff") else text)
     except json.JSONDecodeError as error:
         raise DetectionFormatError(f"{path}: not valid JSON: {error}") from error
+    except RecursionError:
+        raise DetectionFormatError(f"{path}: JSON nested too deeply") from None
 
 
 def _image_times(
@@ -262,6 +327,7 @@ def dict_records_to_detections(data: Any, path: str = "<dict>") -> DetectionSet:
     if not isinstance(data, dict):
         raise _fail(path, "top level", f"expected a dict keyed 'scene_id/im_id', got {type(data).__name__}")
     detections: list[Detection] = []
+    wheres: list[str] = []
     keys: list[ImageKey] = []
     for key, records in data.items():
         parts = str(key).split("/")
@@ -288,6 +354,8 @@ def dict_records_to_detections(data: Any, path: str = "<dict>") -> DetectionSet:
                     time_s=_as_time(record.get("time"), path, where),
                 )
             )
+            wheres.append(where)
+    _warn_empty_boxes(detections, wheres, path)
     times, inconsistent = _image_times(detections, keys)
     return DetectionSet(detections, times, "dict", path, inconsistent)
 
@@ -320,6 +388,7 @@ def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bo
                 segmentation_rle=rle,
             )
         )
+    _warn_empty_boxes(detections, [f"record {i}" for i in range(len(detections))], path)
     if decode_masks:
         detections = decode_detection_masks(detections)
     times, inconsistent = _image_times(detections, (d.image_key for d in detections))
@@ -576,7 +645,8 @@ def truncate_boxes_xywh(boxes_xywh: NDArray[np.float64]) -> NDArray[np.int64]:
 
 
 def clip_detections(dets: DetectionSet, width: int, height: int, drop_empty: bool = True) -> DetectionSet:
-    """Clip every box to the image; drop_empty removes boxes with no area left inside the image."""
+    """Clip every box to the image; drop_empty removes boxes with no area left inside the image.
+    Not done by the original before padding (an option of runs: ``--clip-boxes``)."""
     clipped = clip_boxes_xywh(dets.boxes_xywh(), width, height)
     kept = [
         _replace(d, bbox_xywh=box) for d, box in zip(dets.detections, clipped)
@@ -593,10 +663,14 @@ def filter_detections(
     limit_to_inst_count: bool = False,
     image_size: tuple[int, int] | None = None,
 ) -> DetectionSet:
-    """All filters in one call, applied in this order: clip to image_size (W, H) and drop empty boxes,
-    score threshold, targets (optionally at most inst_count per target), top-k per object and image.
+    """All filters in one call, applied in this order: clip to image_size (W, H) and drop empty boxes
+    (only when image_size is given), score threshold, targets (optionally at most inst_count per
+    target), top-k per object and image.
 
-    HiPose test-time parity is `filter_detections(dets, min_score=0.5)` (every instance >= 0.5).
+    HiPose test-time parity is `filter_detections(dets, min_score=0.5)`: every instance >= 0.5 and
+    boxes NOT clipped (image_size None, the default). The original's test.py int()-truncates the
+    box and pads it x1.5 as it is, so a box reaching outside the image gives a crop partly outside
+    it (zero-filled); clipping first (image_size given) is an option that changes the crop.
     """
     if image_size is not None:
         dets = clip_detections(dets, int(image_size[0]), int(image_size[1]))
@@ -680,10 +754,22 @@ def detections_to_coco_records(dets: DetectionSet) -> list[dict[str, Any]]:
     return records
 
 
+def _default_file_mode() -> int:
+    """0o666 minus the umask (as hipose_bop.data.io.default_file_mode; floor 1 cannot import it)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _write_text_atomic(path: Path, text: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _default_file_mode())  # mkstemp's 0600 -> what any file of the user gets
         with os.fdopen(fd, "wb") as handle:
             data = text.encode("utf-8")
             handle.write(gzip.compress(data) if path.suffix == ".gz" else data)
@@ -696,7 +782,9 @@ def _write_text_atomic(path: Path, text: str) -> None:
 def save_detections_dict_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:
     """Write the dict format atomically (temp file + rename), one image key per line."""
     records = detections_to_dict_records(dets)
-    lines = [f"  {json.dumps(key)}: {json.dumps(value)}" for key, value in records.items()]
+    # Strict JSON: a non-finite box or score raises here instead of writing NaN/Infinity.
+    lines = [f"  {json.dumps(key, allow_nan=False)}: {json.dumps(value, allow_nan=False)}"
+             for key, value in records.items()]
     text = "{\n" + ",\n".join(lines) + "\n}\n" if lines else "{}\n"
     _write_text_atomic(Path(path), text)
 
@@ -704,6 +792,6 @@ def save_detections_dict_atomic(path: str | os.PathLike[str], dets: DetectionSet
 def save_detections_coco_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:
     """Write the BOP COCO-style list atomically, one record per line; gzip if the name ends in .gz."""
     records = detections_to_coco_records(dets)
-    lines = [f"  {json.dumps(r, sort_keys=True)}" for r in records]
+    lines = [f"  {json.dumps(r, sort_keys=True, allow_nan=False)}" for r in records]
     text = "[\n" + ",\n".join(lines) + "\n]\n" if lines else "[]\n"
     _write_text_atomic(Path(path), text)

@@ -76,7 +76,7 @@ def project_points(points_c: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
     """Project camera-frame points (..., N, 3) with K (3, 3) to pixel coordinates (..., N, 2).
 
     Uses the OpenCV convention: pixel (i, j) has its centre at (i + 0.5, j + 0.5) in these
-    continuous coordinates only when K follows that convention; BOP's K does (see bop_protocol §5.2).
+    continuous coordinates only when K follows that convention; BOP's K does (see docs/bop_rules.md §5.2).
     """
     points_c = _as_array("points_c", points_c, (3,))
     K = _as_array("K", K, (3, 3))

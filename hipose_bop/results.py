@@ -1,17 +1,23 @@
 """BOP19 results CSV: load, save (atomic), validate and merge (layer 1; imports nothing above numpy).
 
-Format (bop_protocol §6): header ``scene_id,im_id,obj_id,score,R,t,time`` on line 1 (a UTF-8 BOM before
+Format (docs/bop_rules.md §6): header ``scene_id,im_id,obj_id,score,R,t,time`` on line 1 (a UTF-8 BOM before
 it is tolerated, as bop_toolkit checks ``header in line``), then one estimate per line with 7
 comma-separated fields; R = 9 space-separated numbers (row-major), t = 3 numbers in mm, time in seconds
 (-1 = unknown). All estimates of one image must carry the same time within 1 ms (bop_toolkit
 ``inout.check_consistent_timings``). File names follow ``METHOD_DATASET-SPLIT[-TYPE][_ID].csv``.
+
+Beyond bop_toolkit's checks (docs/reliability.md): R must be a rotation (max |RᵀR - I| <= 0.02 and
+det(R) > 0; the BOP server expects rotation matrices) unless ``allow_non_rotation`` turns that into a
+warning, and score and time must be finite.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import tempfile
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,7 +27,9 @@ from numpy.typing import NDArray
 
 __all__ = [
     "BOP19_HEADER",
+    "ROTATION_TOLERANCE",
     "TIME_TOLERANCE_S",
+    "rotation_problem",
     "PoseEstimate",
     "Problem",
     "ResultFileName",
@@ -36,6 +44,9 @@ __all__ = [
 
 BOP19_HEADER = "scene_id,im_id,obj_id,score,R,t,time"
 TIME_TOLERANCE_S = 0.001
+# max |R^T R - I| accepted as a rotation: the LM-O GT rotations themselves (scene_gt.json, 1445 test
+# instances) deviate up to 0.0094, so 1e-3 would refuse BOP's own annotations; 2R, 0 or a shear do not pass.
+ROTATION_TOLERANCE = 0.02
 _BOM = "\ufeff"
 
 
@@ -62,13 +73,15 @@ class PoseEstimate:
 
 @dataclass(frozen=True)
 class Problem:
-    """One problem found by :func:`validate_bop19_csv`; ``line`` is 1-based (None = whole file)."""
+    """One problem found by :func:`validate_bop19_csv`; ``line`` is 1-based (None = whole file);
+    ``severity`` "error" (the file is refused) or "warning" (accepted, e.g. ``allow_non_rotation``)."""
 
     path: str
     line: int | None
     field: str
     value: str
     message: str
+    severity: str = "error"
 
     def __str__(self) -> str:
         where = f"{self.path}:{self.line}" if self.line is not None else self.path
@@ -126,10 +139,23 @@ def _parse_numbers(text: str, count: int) -> NDArray[np.float64] | None:
     return values
 
 
+def rotation_problem(R: NDArray[np.float64], tolerance: float = ROTATION_TOLERANCE) -> str | None:
+    """Why a (3, 3) matrix is not a rotation (max |RᵀR - I| > tolerance, or det(R) <= 0), else None."""
+    R = np.asarray(R, dtype=np.float64).reshape(3, 3)
+    residual = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if residual > tolerance:
+        return f"not a rotation matrix: max |R^T R - I| = {residual:.3g} > {tolerance:g} (det {det:.3g})"
+    if det <= 0:
+        return f"not a rotation matrix: det(R) = {det:.3g} (a reflection; expected det = +1)"
+    return None
+
+
 def _parse_row(
-    path: str, line_no: int, line: str
+    path: str, line_no: int, line: str, allow_non_rotation: bool = False
 ) -> tuple[PoseEstimate | None, list[Problem]]:
-    """Parse one data line; returns the estimate (None if broken) and the problems found."""
+    """Parse one data line; returns the estimate (None if broken) and the problems found (a
+    non-rotation R is a warning with ``allow_non_rotation``, and the estimate is kept)."""
     problems: list[Problem] = []
     elems = line.split(",")
     if len(elems) != 7:
@@ -160,20 +186,38 @@ def _parse_row(
         problems.append(Problem(path, line_no, "t", elems[5], "expected 3 finite space-separated numbers (mm)"))
     try:
         time_s = float(elems[6])
-        if np.isnan(time_s):
+        if not np.isfinite(time_s):
             raise ValueError
     except ValueError:
-        problems.append(Problem(path, line_no, "time", elems[6].strip(), "expected a number (seconds, -1 = unknown)"))
+        problems.append(Problem(path, line_no, "time", elems[6].strip(),
+                                "expected a finite number (seconds, -1 = unknown)"))
         time_s = float("nan")
     if problems:
         return None, problems
     assert R is not None and t is not None
+    why = rotation_problem(R)
+    if why is not None:
+        severity = "warning" if allow_non_rotation else "error"
+        hint = "scored as given (--allow-non-rotation)" if allow_non_rotation else "--allow-non-rotation accepts it"
+        problems.append(Problem(path, line_no, "R", elems[4], f"{why}; {hint}", severity))
+        if not allow_non_rotation:
+            return None, problems
     est = PoseEstimate(ids[0], ids[1], ids[2], score, R.reshape(3, 3), t, time_s)
     return est, problems
 
 
 def _read_lines(path: Path) -> list[str]:
-    text = path.read_text(encoding="utf-8")
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; expected a BOP19 results CSV file")
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read the results CSV ({error.strerror or error})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        line_no = raw[: error.start].count(b"\n") + 1
+        raise ValueError(f"{path}:{line_no}: byte {error.start} is not UTF-8; expected UTF-8 text") from None
     # splitlines on "\n" only, like iterating a file; a final newline does not create an empty line.
     lines = text.split("\n")
     if lines and lines[-1] == "":
@@ -181,7 +225,7 @@ def _read_lines(path: Path) -> list[str]:
     return [line.rstrip("\r") for line in lines]
 
 
-def _scan(path: Path) -> tuple[list[PoseEstimate], list[Problem]]:
+def _scan(path: Path, allow_non_rotation: bool = False) -> tuple[list[PoseEstimate], list[Problem]]:
     spath = str(path)
     lines = _read_lines(path)
     problems: list[Problem] = []
@@ -196,25 +240,30 @@ def _scan(path: Path) -> tuple[list[PoseEstimate], list[Problem]]:
             Problem(spath, 1, "header", lines[0] if lines else "", f"line 1 must be the header {BOP19_HEADER!r}")
         )
     for index in range(start, len(lines)):
-        est, row_problems = _parse_row(spath, index + 1, lines[index])
+        est, row_problems = _parse_row(spath, index + 1, lines[index], allow_non_rotation)
         problems.extend(row_problems)
         if est is not None:
             estimates.append(est)
     return estimates, problems
 
 
-def load_bop19_csv(path: str | os.PathLike[str]) -> list[PoseEstimate]:
+def load_bop19_csv(path: str | os.PathLike[str], allow_non_rotation: bool = False) -> list[PoseEstimate]:
     """Load a BOP19 results CSV (tolerates a missing final newline and a UTF-8 BOM).
 
     Raises ValueError naming the file, line number, field and offending value on the first
-    malformed line (blank lines included, as in bop_toolkit).
+    malformed line (blank lines included, as in bop_toolkit), a non-rotation R included; with
+    ``allow_non_rotation`` those estimates are kept and one warning says how many there are.
     """
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"results file not found: {path}")
-    estimates, problems = _scan(path)
+    estimates, problems = _scan(path, allow_non_rotation)
+    errors = [p for p in problems if p.severity == "error"]
+    if errors:
+        raise ValueError(str(errors[0]))
     if problems:
-        raise ValueError(str(problems[0]))
+        warnings.warn(f"{len(problems)} estimate(s) with a non-rotation R, scored as given; first: {problems[0]}",
+                      stacklevel=2)
     return estimates
 
 
@@ -233,6 +282,7 @@ def save_bop19_csv_atomic(path: str | os.PathLike[str], estimates: Iterable[Pose
     lines = [BOP19_HEADER] + [_format_row(est) for est in estimates]
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, _default_file_mode())  # mkstemp's 0600 -> what any file of the user gets
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
             handle.write("\n".join(lines))
         os.replace(tmp, path)
@@ -241,6 +291,17 @@ def save_bop19_csv_atomic(path: str | os.PathLike[str], estimates: Iterable[Pose
             os.unlink(tmp)
         raise
     return path
+
+
+def _default_file_mode() -> int:
+    """0o666 minus the umask (as hipose_bop.data.io.default_file_mode; floor 1 cannot import it)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
 
 
 def check_consistent_timings(estimates: Sequence[PoseEstimate]) -> list[tuple[int, int, float, float]]:
@@ -279,15 +340,20 @@ def estimates_to_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[in
     return {(e.scene_id, e.im_id): float(e.time_s) for e in estimates}
 
 
-def validate_bop19_csv(path: str | os.PathLike[str], check_name: bool = True) -> list[Problem]:
-    """Every problem of a BOP19 submission file (empty list = OK).
+def validate_bop19_csv(
+    path: str | os.PathLike[str], check_name: bool = True, allow_non_rotation: bool = False
+) -> list[Problem]:
+    """Every problem of a BOP19 submission file (no problem of severity "error" = OK).
 
     Checks: the file name convention (when ``check_name``), the exact header on line 1, 7 fields per
-    line, integer ids, a finite score, 9 + 3 finite numbers, a numeric time, a non-empty result and
-    one time per image within 1 ms.
+    line, integer ids, a finite score, 9 + 3 finite numbers, R a rotation (max |RᵀR - I| <= 0.02,
+    det > 0; a warning with ``allow_non_rotation``), a finite time, a non-empty result and one time
+    per image within 1 ms.
     """
     path = Path(path)
     spath = str(path)
+    if path.is_dir():
+        return [Problem(spath, None, "file", spath, "is a folder; expected a BOP19 results CSV file")]
     if not path.is_file():
         return [Problem(spath, None, "file", spath, "file not found")]
     problems: list[Problem] = []
@@ -299,11 +365,11 @@ def validate_bop19_csv(path: str | os.PathLike[str], check_name: bool = True) ->
         if not path.name.endswith(".csv"):
             problems.append(Problem(spath, None, "file name", path.name, "a BOP19 pose submission must be a .csv"))
     try:
-        estimates, row_problems = _scan(path)
-    except UnicodeDecodeError as error:
-        return problems + [Problem(spath, None, "encoding", str(error)[:60], "file must be UTF-8 text")]
+        estimates, row_problems = _scan(path, allow_non_rotation)
+    except ValueError as error:
+        return problems + [Problem(spath, None, "file", spath, str(error))]
     problems.extend(row_problems)
-    if not estimates and not row_problems:
+    if not estimates and not any(p.severity == "error" for p in row_problems):
         problems.append(Problem(spath, None, "content", "", "the result file holds no estimates"))
     for scene_id, im_id, t_min, t_max in check_consistent_timings(estimates):
         problems.append(
@@ -327,7 +393,7 @@ class _MergeState:
 
 def _file_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int], float]:
     """Time of each image within one file: the shared time if the rows agree within 1 ms (a BOP-
-    consistent file), else the sum of row times (HiPose writes seconds per detection, §10.2)."""
+    consistent file), else the sum of row times (HiPose writes seconds per detection, docs/method.md §10.2)."""
     groups: dict[tuple[int, int], list[float]] = {}
     for est in estimates:
         groups.setdefault((est.scene_id, est.im_id), []).append(float(est.time_s))

@@ -6,7 +6,7 @@ set -euo pipefail
 VENV="${1:-.venv}"
 PYTHON="${PYTHON:-python3}"
 
-# libusb: open3d imports it at load time; the EGL set: headless rendering (environment.md §5).
+# libusb: open3d imports it at load time; the EGL set: headless rendering (docs/install.md §5).
 apt_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgl1 libgbm1 libusb-1.0-0)
 missing=()
 if command -v dpkg-query >/dev/null 2>&1; then
@@ -31,7 +31,7 @@ fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
 echo "setup: installing hipose-bop and its dependencies into $VENV (first time: a few minutes)"
 "$VENV/bin/python" -m pip install -q -e ".[dev]"
-# pyrender pins PyOpenGL 3.1.0; 3.1.10 is the version every check of environment.md passed with
+# pyrender pins PyOpenGL 3.1.0; 3.1.10 is the version every check of docs/install.md §5 passed with
 # (EGL and OSMesa). It must be a separate pip call, or the resolver backtracks pyrender.
 "$VENV/bin/python" -m pip install -q "PyOpenGL==3.1.10" 2>&1 | grep -v "pyrender .* requires" || true
 echo "setup: done"

@@ -12,7 +12,7 @@ FLOORS = {
     "render": 2,
     "data": 3, "encoding": 3,
     "metrics": 4, "solvers": 4, "model": 4,
-    "eval": 5, "train": 5, "pipeline": 5, "tables": 5,
+    "eval": 5, "train": 5, "pipeline": 5, "tables": 5, "visualize": 5,
     "cli": 6,
 }
 # Same-floor imports that ARCHITECTURE.md allows (importer -> imported).
@@ -22,6 +22,7 @@ SAME_FLOOR_ALLOWED = {
     ("pipeline", "eval"),  # a run ends with the BOP evaluation
     ("pipeline", "train"),  # the demo trains its model
     ("pipeline", "tables"),  # the demo prints its tables
+    ("visualize", "eval"),  # pictures reuse the evaluation's error tables
 }
 
 

@@ -3,6 +3,16 @@
 Each domain registers its subcommands from its own module in this package
 (`hipose_bop/cli/<domain>.py` defines `register(subparsers)`); the modules only parse
 arguments and call library functions.
+
+:func:`main` is the one error boundary of the toolkit (docs/reliability.md):
+
+- user errors (``ValueError`` and its subclasses such as ``BopFormatError``, ``OSError``,
+  ``EOFError``, unpickling and YAML errors) print ONE line ``hipose-bop CMD: error: MESSAGE`` (the
+  message names the file and key) and exit 2, no traceback;
+- a closed stdout (``| head``) exits quietly with 141 (128 + SIGPIPE);
+- SIGINT / SIGTERM raise ``KeyboardInterrupt`` in the main thread, so every ``finally`` runs (temp
+  files removed, worker pools torn down) and the command exits 130 / 143 with one line;
+- anything else is a bug: the traceback is printed with a hint to report it, exit 1.
 """
 
 from __future__ import annotations
@@ -10,7 +20,13 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import pickle
+import signal
 import sys
+import threading
+import traceback
+import warnings
+import zlib
 from collections.abc import Sequence
 
 # Order = order in `--help`. A module missing here simply contributes nothing.
@@ -20,10 +36,20 @@ _COMMAND_MODULES = (
     "detections",
     "solvers",
     "metrics",
+    "coco",
+    "visualize",
     "model",
     "pipeline",
     "tables",
 )
+
+
+def print_json(content: object, indent: int = 1) -> None:
+    """Print ``content`` to stdout as strict JSON (non-finite numbers as null), like every JSON file we write."""
+    # Lazy: hipose_bop.data pulls numpy and the dataset layer, which `--help` does not need.
+    from hipose_bop.data.io import dumps_strict
+
+    print(dumps_strict(content, where="<stdout>", indent=indent))
 
 
 def _setup_environment() -> None:
@@ -50,15 +76,103 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+_USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, EOFError, pickle.UnpicklingError, zlib.error)
+_REPORT_HINT = "this is a bug in hipose-bop: please report it with the command line and the traceback above"
+
+
+def _is_user_error(error: BaseException) -> bool:
+    if isinstance(error, _USER_ERRORS):
+        return True
+    # YAML syntax errors (PyYAML is imported lazily by the commands that read configs).
+    return type(error).__module__.split(".")[0] == "yaml" and type(error).__name__.endswith("Error")
+
+
+def _one_line(error: BaseException) -> str:
+    if isinstance(error, OSError) and error.filename is not None and error.strerror:
+        return f"{error.filename}: {error.strerror}"
+    text = str(error).strip() or type(error).__name__
+    return " ".join(part.strip() for part in text.splitlines() if part.strip())
+
+
+def _ignore_unraisable(unraisable: object) -> None:
+    return None
+
+
+class _SignalState:
+    """The signal that interrupted the command (SIGTERM is turned into KeyboardInterrupt)."""
+
+    def __init__(self) -> None:
+        self.signum = signal.SIGINT
+        self.previous: dict[int, object] = {}
+        self.previous_unraisablehook = sys.unraisablehook
+
+    def handler(self, signum: int, frame: object) -> None:
+        self.signum = signal.Signals(signum)
+        for sig in self.previous:  # a second signal must not interrupt the teardown of the first
+            signal.signal(sig, signal.SIG_IGN)
+        # Objects the interrupt left half-built (e.g. an image plugin) may fail in __del__ while the
+        # stack unwinds; that "Exception ignored" noise is a consequence of the signal, not a bug.
+        sys.unraisablehook = _ignore_unraisable
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return  # signal handlers can only be set from the main thread (e.g. main() in a test thread)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.previous[sig] = signal.signal(sig, self.handler)
+
+    def restore(self) -> None:
+        for sig, previous in self.previous.items():
+            signal.signal(sig, previous)  # type: ignore[arg-type]
+        sys.unraisablehook = self.previous_unraisablehook
+
+
+def _silence_stdout() -> None:
+    # The reader went away: point stdout at /dev/null so the interpreter's final flush is silent too.
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     _setup_environment()
     parser = build_parser()
     args = parser.parse_args(argv)
+    prefix = f"hipose-bop {args.command}"
+    signals = _SignalState()
+    signals.install()
+    previous_showwarning = warnings.showwarning
+
+    def show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                     file: object = None, line: str | None = None) -> None:
+        # One line per warning, like the errors: no source line, no module path.
+        print(f"{prefix}: warning: {message}", file=sys.stderr)
+
+    warnings.showwarning = show_warning
     try:
         result = args.func(args)
-    except (ValueError, FileNotFoundError) as error:
-        print(f"hipose-bop {args.command}: error: {error}", file=sys.stderr)
-        return 2
+        sys.stdout.flush()
+    except BrokenPipeError:
+        _silence_stdout()
+        return 141
+    except KeyboardInterrupt:
+        name = signal.Signals(signals.signum).name
+        print(f"{prefix}: interrupted by {name}; finished outputs are kept, unfinished ones were not written",
+              file=sys.stderr)
+        return 128 + int(signals.signum)
+    except Exception as error:
+        if _is_user_error(error):
+            print(f"{prefix}: error: {_one_line(error)}", file=sys.stderr)
+            return 2
+        traceback.print_exc()
+        print(f"{prefix}: internal error: {_REPORT_HINT}", file=sys.stderr)
+        return 1
+    finally:
+        signals.restore()
+        warnings.showwarning = previous_showwarning
     return int(result or 0)
 
 

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from hipose_bop.cli import print_json
 
 
 def _make_demo(args: argparse.Namespace) -> int:
@@ -62,7 +63,7 @@ def _inspect(args: argparse.Namespace) -> int:
                                       "images": sum(len(dataset.image_ids(split_dir.name, int(s.name)))
                                                     for s in scenes)}
     summary["splits"] = splits
-    print(json.dumps(summary, indent=2))
+    print_json(summary, indent=2)
     return 0
 
 

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from hipose_bop.cli import print_json
 from hipose_bop.detections import DetectionSummary, filter_detections, load_detections, summarize_detections
 
 
@@ -42,12 +43,12 @@ def _run(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"targets file not found: {path}")
         try:
             targets = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as error:
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise ValueError(f"{path}: not valid JSON: {error}") from error
     dets = filter_detections(dets, min_score=args.min_score, top_k=args.top_k, targets=targets)
     summary = summarize_detections(dets)
     if args.json:
-        print(json.dumps(summary.to_dict(), indent=2))
+        print_json(summary.to_dict(), indent=2)
     else:
         print(summary_to_text(summary))
     return 0

@@ -1,22 +1,31 @@
-"""CLI: ``evaluate`` (BOP19), ``check-submission`` and ``merge-results`` (thin faces over the library)."""
+"""CLI: ``evaluate`` (BOP19 / BOP24), ``targets``, ``check-submission``, ``merge-results`` (thin faces)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from hipose_bop.cli import print_json
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    from hipose_bop.data.io import ensure_writable_dir
     from hipose_bop.eval import evaluate_bop19, write_scores
 
     results = Path(args.results)
     out = Path(args.out) if args.out else results.with_suffix("")
     cache = Path(args.cache_dir) if args.cache_dir else out / "cache"
+    if not results.is_file():  # before creating OUT next to it
+        raise FileNotFoundError(f"{results}: results CSV not found" if not results.is_dir()
+                                else f"{results}: is a folder; expected a BOP19 results CSV file")
+    ensure_writable_dir(out)  # fail now, not after computing every error
+    if args.task == "bop24":
+        return _evaluate_bop24(args, results, out, cache)
     scores = evaluate_bop19(results, args.dataset_root, dataset=args.dataset, split=args.split,
-                            n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device)
+                            n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device,
+                            allow_non_rotation=args.allow_non_rotation)
     path = write_scores(scores, out)
-    print(json.dumps(scores.bop_json(), indent=1))
+    print_json(scores.bop_json(), indent=1)
     for obj_id, row in scores.per_object.items():
         if row["targets"]:
             print(f"obj {obj_id:3d}: AR {row['ar']:.4f} (VSD {row['ar_vsd']:.4f}, MSSD {row['ar_mssd']:.4f}, "
@@ -35,16 +44,44 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_bop24(args: argparse.Namespace, results: Path, out: Path, cache: Path) -> int:
+    from hipose_bop.eval.bop24 import evaluate_bop24, write_scores_bop24
+
+    if args.literature:
+        raise ValueError("evaluate --literature: only with --task bop19")
+    scores = evaluate_bop24(results, args.dataset_root, dataset=args.dataset, split=args.split,
+                            n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device,
+                            allow_non_rotation=args.allow_non_rotation)
+    path = write_scores_bop24(scores, out)
+    print_json(scores.bop_json(), indent=1)
+    for obj_id, row in scores.per_object().items():
+        print(f"obj {obj_id:3d}: AP MSSD {row['mssd']:.4f}, MSSD-mm {row['mssd_mm']:.4f}, MSPD {row['mspd']:.4f}, "
+              f"{row['targets']} targets")
+    print(f"wrote {path}")
+    return 0
+
+
+def _targets(args: argparse.Namespace) -> int:
+    from hipose_bop.eval.targets import write_targets
+
+    path = write_targets(args.dataset_root, args.dataset, task=args.task, split=args.split,
+                         min_visib_fract=args.min_visib_fract, out=args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 def _check(args: argparse.Namespace) -> int:
     from hipose_bop.results import validate_bop19_csv
 
     status = 0
     for name in args.files:
-        problems = validate_bop19_csv(name, check_name=not args.no_name_check)
-        if problems:
+        problems = validate_bop19_csv(name, check_name=not args.no_name_check,
+                                      allow_non_rotation=args.allow_non_rotation)
+        errors = [p for p in problems if p.severity == "error"]
+        for problem in problems:
+            print(problem if problem.severity == "error" else f"warning: {problem}")
+        if errors:
             status = 1
-            for problem in problems:
-                print(problem)
         else:
             print(f"{name}: OK")
     return status
@@ -59,23 +96,39 @@ def _merge(args: argparse.Namespace) -> int:
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("evaluate", help="BOP19 evaluation of a results CSV (AR_VSD, AR_MSSD, AR_MSPD, AR)")
+    p = subparsers.add_parser("evaluate", help="BOP19 (AR_VSD, AR_MSSD, AR_MSPD, AR) or BOP24 (mAP) evaluation")
     p.add_argument("results", help="METHOD_DATASET-SPLIT.csv")
+    p.add_argument("--task", choices=("bop19", "bop24"), default="bop19",
+                   help="bop19: 6D localization (scores_bop19.json); bop24: 6D detection (scores_bop24.json)")
     p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
     p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
     p.add_argument("--out", default=None, help="output folder (default: the CSV path without .csv)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="processes (default: automatic, none spawned for small submissions, else up to all cores)")
     p.add_argument("--cache-dir", default=None, help="error cache (default: OUT/cache)")
     p.add_argument("--literature", choices=("paper", "bop"), default=None,
                    help="also report ADD(-S) recall and AUC with this symmetric-object preset")
     p.add_argument("--device", default=None, help="torch device for MSSD/MSPD ('cuda', 'auto'); default numpy")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--allow-non-rotation", action="store_true",
+                   help="score R that are not rotations (max |R^T R - I| > 0.02 or det <= 0) with a warning")
     p.set_defaults(func=_evaluate)
+
+    p = subparsers.add_parser("targets", help="write test_targets_bop19.json / test_targets_bop24.json of a split")
+    p.add_argument("--task", choices=("bop19", "bop24"), default="bop19")
+    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    p.add_argument("--dataset", required=True, help="dataset name (folder under the root)")
+    p.add_argument("--split", default=None, help="split folder (default: the dataset's test split)")
+    p.add_argument("--min-visib-fract", type=float, default=0.1, help="GT visible fraction of a target")
+    p.add_argument("--out", default=None, help="output file (default: DATASET/test_targets_TASK.json)")
+    p.set_defaults(func=_targets)
 
     p = subparsers.add_parser("check-submission", help="validate BOP19 result CSVs; prints OK or every problem")
     p.add_argument("files", nargs="+")
     p.add_argument("--no-name-check", action="store_true", help="skip the METHOD_DATASET-SPLIT.csv name check")
+    p.add_argument("--allow-non-rotation", action="store_true",
+                   help="report R that are not rotations as warnings instead of errors")
     p.set_defaults(func=_check)
 
     p = subparsers.add_parser("merge-results", help="merge per-object BOP19 CSVs into one submission")

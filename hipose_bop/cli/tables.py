@@ -18,7 +18,7 @@ def _run(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"measured file not found: {path}")
         try:
             measured = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as error:
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise ValueError(f"{path}: not valid JSON: {error}") from error
     result = build_tables(args.results, args.baselines, args.reports, measured=measured)
     for table_id, mode in result.modes.items():

@@ -1,8 +1,16 @@
 # HiPose paper preset: LM-O, one network per object (8 objects, trained one after the other; pick one with --set dataset.obj_ids=[5])
 # Paper (CVPR 2024 §4.1): Adam, constant lr 1e-4, batch 32, 380k iterations, PBR images only,
 # ConvNeXt-B backbone (the original's test configs / released checkpoints; its train configs say
-# convnext_large), loss = L_mask + 3 L_code with the original's BCE code loss (loss.kind: l1 = paper
-# text), MegaPose depth augmentation on (paper; the released configs had it off).
+# convnext_large: preset lmo_large), loss = L_mask + 3 L_code with the original's BCE code loss
+# (loss.kind: l1 = paper text). Named parity choices (default first):
+#   model.backbone_weights: timm = ImageNet weights through timm as the original (downloads: needs
+#     `train --allow-download`), or a local timm/torchvision file; none = random init (warns: far
+#     below the paper);
+#   dataset.depth_aug: megapose = paper text; none = the released configs (aug_depth* False);
+#   optim.amp: true = bf16 (fp16 without bf16) on CUDA, this toolkit's choice for speed; false =
+#     fp32 as the released code (the paper says nothing);
+#   schedule.select: last = the last checkpoint; best_val = best on a validation split of the
+#     training images; best_on_test_original = the original's best-on-test rule (optimistic).
 name: lmo
 device: auto
 dataset:
@@ -29,7 +37,7 @@ dataset:
   num_workers: 8
 model:
   preset: convnext_base
-  backbone_weights: null   # local timm ConvNeXt-B weights file (no download), e.g. convnext_base.fb_in22k_ft_in1k
+  backbone_weights: timm   # convnext_base.fb_in22k_ft_in1k via timm (needs --allow-download), a local file, or none
 loss:
   kind: bce
   alpha: 3.0
@@ -49,6 +57,7 @@ schedule:
   val_batches: 8
   log_every: 20
   seed: 0
+  select: last
 logging:
   out_dir: results/train
   run_name: null

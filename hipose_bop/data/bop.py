@@ -18,7 +18,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.data.io import BopFormatError, load_depth_png, load_image, load_json
-from hipose_bop.data.params import DatasetParams, get_dataset_params
+from hipose_bop.data.params import (
+    KNOWN_DATASETS,
+    DatasetParams,
+    check_cam_K,
+    check_depth_scale,
+    check_positive_int,
+    check_positive_number,
+    get_dataset_params,
+)
 
 __all__ = [
     "BopDataset",
@@ -31,6 +39,7 @@ __all__ = [
     "Target",
     "parse_model_info",
     "load_mesh",
+    "load_mesh_geometry",
 ]
 
 
@@ -141,6 +150,8 @@ def _numbers(path: Path, key: str, value: Any, count: int) -> NDArray[np.float64
         raise BopFormatError(f"{path}: key '{key}' must be {count} numbers; got {value!r}") from error
     if array.size != count:
         raise BopFormatError(f"{path}: key '{key}' must be {count} numbers; got {array.size}")
+    if not np.all(np.isfinite(array)):
+        raise BopFormatError(f"{path}: key '{key}' must be {count} finite numbers; got {array.tolist()}")
     return array
 
 
@@ -153,9 +164,9 @@ def _require(path: Path, record: Any, key: str, where: str) -> Any:
 def parse_model_info(path: Path, obj_id: int, record: dict[str, Any]) -> ModelInfo:
     """Parse one ``models_info.json`` entry (``path`` is only used in error messages)."""
     where = f"object {obj_id}"
-    diameter = float(_require(path, record, "diameter", where))
-    min_xyz = np.array([float(_require(path, record, f"min_{a}", where)) for a in "xyz"])
-    size_xyz = np.array([float(_require(path, record, f"size_{a}", where)) for a in "xyz"])
+    diameter = check_positive_number(_require(path, record, "diameter", where), path, f"{obj_id}/diameter")
+    min_xyz = _numbers(path, f"{obj_id}/min_xyz", [_require(path, record, f"min_{a}", where) for a in "xyz"], 3)
+    size_xyz = _numbers(path, f"{obj_id}/size_xyz", [_require(path, record, f"size_{a}", where) for a in "xyz"], 3)
     sym_d = record.get("symmetries_discrete", [])
     discrete = (
         np.stack([_numbers(path, f"{obj_id}/symmetries_discrete", s, 16).reshape(4, 4) for s in sym_d])
@@ -212,6 +223,72 @@ def load_mesh(path: str | Path) -> Mesh:
     )
 
 
+_PLY_TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+              "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+              "float": "f4", "float32": "f4", "double": "f8", "float64": "f8"}
+
+
+def _binary_ply_geometry(path: Path) -> tuple[NDArray[np.float64], NDArray[np.int64]] | None:
+    """Vertices (V, 3) and triangles (F, 3) of a binary PLY whose elements are ``vertex`` (scalar
+    properties) then ``face`` (one list property, every face a triangle), read with two numpy
+    structured reads; None for any other layout (the caller falls back to trimesh)."""
+    with open(path, "rb") as handle:
+        head = handle.read(1 << 16)
+    end = head.find(b"end_header\n")
+    if not head.startswith(b"ply") or end < 0:
+        return None
+    lines = head[:end].decode("ascii", "replace").splitlines()
+    fmt = next((ln.split()[1] for ln in lines if ln.startswith("format ")), "")
+    order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt)
+    elements: list[tuple[str, int, list[list[str]]]] = []
+    for ln in lines:
+        words = ln.split()
+        if words[:1] == ["element"] and len(words) == 3:
+            elements.append((words[1], int(words[2]), []))
+        elif words[:1] == ["property"] and elements:
+            elements[-1][2].append(words[1:])
+    if order is None or [e[0] for e in elements] != ["vertex", "face"]:
+        return None
+    (_, n_vert, vprops), (_, n_face, fprops) = elements
+    if any(len(pr) != 2 or pr[0] not in _PLY_TYPES for pr in vprops) or len(fprops) != 1:
+        return None
+    if len(fprops[0]) != 4 or fprops[0][0] != "list" or fprops[0][1] not in _PLY_TYPES \
+            or fprops[0][2] not in _PLY_TYPES:
+        return None
+    vdtype = np.dtype([(name, order + _PLY_TYPES[t]) for t, name in vprops])
+    if not {"x", "y", "z"} <= set(vdtype.names or ()):
+        return None
+    fdtype = np.dtype([("n", order + _PLY_TYPES[fprops[0][1]]), ("idx", order + _PLY_TYPES[fprops[0][2]], (3,))])
+    data = np.fromfile(path, dtype=np.uint8, offset=end + len(b"end_header\n"))
+    need = n_vert * vdtype.itemsize + n_face * fdtype.itemsize
+    if len(data) < need:
+        return None
+    vert = np.frombuffer(data[: n_vert * vdtype.itemsize].tobytes(), dtype=vdtype, count=n_vert)
+    face = np.frombuffer(data[n_vert * vdtype.itemsize: need].tobytes(), dtype=fdtype, count=n_face)
+    if n_face == 0 or not np.all(face["n"] == 3):
+        return None  # polygons or a wrong layout: let trimesh read (and triangulate) it
+    faces = face["idx"].astype(np.int64)
+    if faces.min() < 0 or faces.max() >= n_vert:
+        return None
+    xyz = np.stack([vert["x"], vert["y"], vert["z"]], axis=1).astype(np.float64)
+    return xyz, faces
+
+
+def load_mesh_geometry(path: str | Path) -> Mesh:
+    """Vertices and faces only (no normals, no colours) of a mesh file: the evaluation's loader. A
+    binary triangle PLY (every BOP model) is read directly, about 50x faster than :func:`load_mesh`
+    (which imports trimesh and reads the file twice); any other file goes through :func:`load_mesh`.
+    Vertex and face order are the file's, as with ``load_mesh``."""
+    path = Path(path)
+    if not path.is_file():
+        raise BopFormatError(f"{path}: model file not found")
+    fast = _binary_ply_geometry(path) if path.suffix.lower() == ".ply" else None
+    if fast is None:
+        full = load_mesh(path)
+        return Mesh(vertices_mm=full.vertices_mm, faces=full.faces, path=full.path)
+    return Mesh(vertices_mm=fast[0], faces=fast[1], path=path)
+
+
 class BopDataset:
     """One BOP dataset under a datasets root: ``BopDataset(root, "lmo")`` reads ``root/lmo``."""
 
@@ -256,13 +333,15 @@ class BopDataset:
         """The dataset-level ``camera*.json`` (fx, fy, cx, cy, width, height[, depth_scale])."""
         path = self.path / self.params.camera_file
         rec = load_json(path)
-        try:
-            fx, fy, cx, cy = (float(rec[k]) for k in ("fx", "fy", "cx", "cy"))
-            width, height = int(rec["width"]), int(rec["height"])
-        except KeyError as error:
-            raise BopFormatError(f"{path}: missing key {error} (expected fx, fy, cx, cy, width, height)") from error
-        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-        return Camera(K=K, depth_scale=float(rec.get("depth_scale", 1.0)), width=width, height=height)
+        missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if not isinstance(rec, dict) or k not in rec]
+        if missing:
+            raise BopFormatError(f"{path}: missing key {missing[0]!r} (expected fx, fy, cx, cy, width, height)")
+        fx, fy, cx, cy = _numbers(path, "fx, fy, cx, cy", [rec[k] for k in ("fx", "fy", "cx", "cy")], 4)
+        K = check_cam_K(np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), path, "fx, fy, cx, cy")
+        width = check_positive_int(rec["width"], path, "width")
+        height = check_positive_int(rec["height"], path, "height")
+        depth_scale = check_depth_scale(rec.get("depth_scale", 1.0), path)
+        return Camera(K=K, depth_scale=depth_scale, width=width, height=height)
 
     # ---------------------------------------------------------------- splits and scenes
     def split_path(self, split: str) -> Path:
@@ -299,7 +378,8 @@ class BopDataset:
         path = self.scene_path(split, scene_id) / "scene_camera.json"
         rec = self._image_record(split, scene_id, im_id, "scene_camera.json")
         K = _numbers(path, f"{im_id}/cam_K", _require(path, rec, "cam_K", f"image {im_id}"), 9).reshape(3, 3)
-        depth_scale = float(rec.get("depth_scale", 1.0))
+        K = check_cam_K(K, path, f"{im_id}/cam_K")
+        depth_scale = check_depth_scale(rec.get("depth_scale", 1.0), path, f"{im_id}/depth_scale")
         width, height = self.params.im_size
         if split.startswith("train") and self.params.train_pbr_im_size is not None:
             width, height = self.params.train_pbr_im_size
@@ -315,7 +395,11 @@ class BopDataset:
             where = f"image {im_id} instance {idx}"
             R = _numbers(path, f"{im_id}/{idx}/cam_R_m2c", _require(path, rec, "cam_R_m2c", where), 9)
             t = _numbers(path, f"{im_id}/{idx}/cam_t_m2c", _require(path, rec, "cam_t_m2c", where), 3)
-            out.append(GtInstance(int(_require(path, rec, "obj_id", where)), R.reshape(3, 3), t))
+            obj_id = _require(path, rec, "obj_id", where)
+            if not isinstance(obj_id, int) or isinstance(obj_id, bool) or obj_id < 0:
+                raise BopFormatError(
+                    f"{path}: key '{im_id}/{idx}/obj_id' must be a non-negative integer; got {obj_id!r}")
+            out.append(GtInstance(obj_id, R.reshape(3, 3), t))
         return out
 
     def gt_info(self, split: str, scene_id: int, im_id: int) -> list[GtInfo]:
@@ -360,6 +444,8 @@ class BopDataset:
         try:
             path = self.rgb_path(split, scene_id, im_id)
         except BopFormatError:
+            if not (self.scene_path(split, scene_id) / "gray").is_dir():
+                raise  # names rgb/: a gray/ fallback that does not exist would mislead
             path = self._find_image(split, scene_id, "gray", im_id, (".png", ".tif", ".jpg"))
         image = load_image(path)
         if image.ndim == 2:
@@ -370,9 +456,17 @@ class BopDataset:
         return self._find_image(split, scene_id, "depth", im_id, (".png", ".tif"))
 
     def depth_mm(self, split: str, scene_id: int, im_id: int) -> NDArray[np.float32]:
-        """Depth (H, W) float32 in mm = raw × depth_scale (0 = no measurement)."""
+        """Depth (H, W) float32 in mm = raw × depth_scale (0 = no measurement). When the image size is
+        known (a known dataset or a ``camera*.json``), a depth PNG of another size is refused: VSD and
+        the GT masks would compare pixels of different cameras."""
         camera = self.camera(split, scene_id, im_id)
-        return load_depth_png(self.depth_path(split, scene_id, im_id), camera.depth_scale)
+        path = self.depth_path(split, scene_id, im_id)
+        depth = load_depth_png(path, camera.depth_scale)
+        size_known = self.name in KNOWN_DATASETS or (self.path / self.params.camera_file).is_file()
+        if size_known and depth.shape != (camera.height, camera.width):
+            raise BopFormatError(f"{path}: depth image is {depth.shape[1]}x{depth.shape[0]}; expected the camera's "
+                                 f"{camera.width}x{camera.height}")
+        return depth
 
     def mask_path(self, split: str, scene_id: int, im_id: int, gt_idx: int, visible: bool = False) -> Path:
         folder = "mask_visib" if visible else "mask"
@@ -391,12 +485,12 @@ class BopDataset:
         out = []
         for idx, rec in enumerate(data):
             where = f"target {idx}"
-            out.append(
-                Target(
-                    scene_id=int(_require(path, rec, "scene_id", where)),
-                    im_id=int(_require(path, rec, "im_id", where)),
-                    obj_id=int(_require(path, rec, "obj_id", where)),
-                    inst_count=int(_require(path, rec, "inst_count", where)),
-                )
-            )
+            ids = []
+            for key in ("scene_id", "im_id", "obj_id"):
+                value = _require(path, rec, key, where)
+                if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                    raise BopFormatError(f"{path}: {where} key '{key}' must be a non-negative integer; got {value!r}")
+                ids.append(value)
+            count = check_positive_int(_require(path, rec, "inst_count", where), path, f"[{idx}]/inst_count")
+            out.append(Target(scene_id=ids[0], im_id=ids[1], obj_id=ids[2], inst_count=count))
         return out

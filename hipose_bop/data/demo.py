@@ -68,7 +68,7 @@ __all__ = [
 ]
 
 GENERATOR_VERSION = "1"
-# LM/LM-O Kinect intrinsics (bop_protocol §9 / tests/data/lmo_real_frame scene_camera.json).
+# LM/LM-O Kinect intrinsics (docs/bop_rules.md §9 / tests/data/lmo_real_frame scene_camera.json).
 LMO_K: tuple[float, ...] = (572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0)
 _SPLITS = ("train_pbr", "test")
 _PLANE_ID = 1_000_000  # renderer ids: targets 1..N, distractors 10_000 + k, the table plane
@@ -212,8 +212,13 @@ class DemoConfig:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"{path}: demo dataset config file not found")
-        with open(path) as handle:
-            return cls.from_mapping(yaml.safe_load(handle) or {}, source=str(path))
+        from hipose_bop.data.io import read_text
+
+        try:
+            data = yaml.safe_load(read_text(path, "demo dataset config")) or {}
+        except yaml.YAMLError as error:
+            raise ValueError(f"{path}: not valid YAML ({' '.join(str(error).split())})") from None
+        return cls.from_mapping(data, source=str(path))
 
 
 PRESETS: dict[str, DemoConfig] = {

@@ -1,6 +1,6 @@
 """BOP GT visibility: ``scene_gt_info.json``, ``mask/`` and ``mask_visib/`` exactly as bop_toolkit.
 
-Follows ``scripts/calc_gt_info.py`` and ``scripts/calc_gt_masks.py`` (bop_protocol.md §5.4, §8):
+Follows ``scripts/calc_gt_info.py`` and ``scripts/calc_gt_masks.py`` (docs/bop_rules.md §5.4, §8):
 
 - each GT object is rendered *alone* on a 3W x 3H canvas with the principal point shifted by (W, H), so
   ``px_count_all`` and ``bbox_obj`` include the parts truncated by the image border;
@@ -15,15 +15,18 @@ Follows ``scripts/calc_gt_info.py`` and ``scripts/calc_gt_masks.py`` (bop_protoc
 
 from __future__ import annotations
 
+import os
+import shutil
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from hipose_bop.data.bop import BopDataset, GtInfo, GtInstance
-from hipose_bop.data.io import BopFormatError, save_json_atomic, save_png_atomic
+from hipose_bop.data.io import BopFormatError, atomic_write, save_json_atomic, save_png_atomic
 
 if TYPE_CHECKING:  # the renderer is imported lazily: creating a GL context is only needed to compute
     from hipose_bop.render import Renderer
@@ -58,7 +61,7 @@ def depth_to_dist_mm(depth_mm: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
     """Distance from the camera centre (H, W) float64 mm for a depth image (H, W) mm and K (3, 3).
 
     Same as bop_toolkit ``misc.depth_im_to_dist_im_fast``: pixel coordinates are the *integer* indices
-    (x - cx) / fx, not the centres (bop_protocol.md §5.2); 0 stays 0.
+    (x - cx) / fx, not the centres (docs/bop_rules.md §5.2); 0 stays 0.
     """
     depth = np.asarray(depth_mm)
     K = np.asarray(K, dtype=np.float64)
@@ -238,8 +241,10 @@ def compute_gt_info_for_split(
     large_canvas: str = "auto",
 ) -> dict[int, dict[int, list[GtInfo]]]:
     """Compute and write ``scene_gt_info.json`` (and ``mask/``, ``mask_visib/`` PNGs, 0/255) for each
-    scene of ``split`` (all scenes when ``scene_ids`` is None). Files are written atomically, one scene
-    JSON after all its images. Every GT object needs a model here (BopFormatError names the missing
+    scene of ``split`` (all scenes when ``scene_ids`` is None). The outputs of a scene are staged and
+    swapped in whole after its last image, so a failure or a kill leaves the scene's old files
+    untouched. The canvas is the camera's size; a depth PNG of another size is refused.
+    Every GT object needs a model here (BopFormatError names the missing
     file); ``model_kind="auto"`` uses ``models/`` when complete, else ``models_eval/``.
     ``renderer`` (optional) is reused instead of creating one; ``large_canvas`` is passed to
     :func:`compute_gt_info_for_image`. Returns {scene_id: {im_id: [GtInfo, ...]}}.
@@ -267,25 +272,103 @@ def compute_gt_info_for_split(
     bar = tqdm(total=len(work), desc=f"gt_info {dataset.name}/{split}", disable=not progress)
     try:
         for scene_id in scenes:
-            for im_id in dataset.image_ids(split, scene_id):
-                depth = dataset.depth_mm(split, scene_id, im_id)
-                K = dataset.camera(split, scene_id, im_id).K
-                size = (depth.shape[1], depth.shape[0])
-                results = compute_gt_info_for_image(
-                    renderer, models, gts[(scene_id, im_id)], K, depth, size, delta_mm, large_canvas=large_canvas
-                )
-                out[scene_id][im_id] = [r.info for r in results if r is not None]
-                if write_masks:
-                    for r in results:
-                        assert r is not None  # every model was loaded above
-                        for visible, mask in ((False, r.mask), (True, r.mask_visib)):
-                            path = dataset.mask_path(split, scene_id, im_id, r.gt_idx, visible)
-                            save_png_atomic(path, mask.astype(np.uint8) * 255)
-                bar.update(1)
-            path = dataset.scene_path(split, scene_id) / "scene_gt_info.json"
-            save_json_atomic(path, {im: [i.to_json() for i in infos] for im, infos in out[scene_id].items()})
+            with _SceneStage(dataset.scene_path(split, scene_id), write_masks) as stage:
+                for im_id in dataset.image_ids(split, scene_id):
+                    camera = dataset.camera(split, scene_id, im_id)
+                    depth = dataset.depth_mm(split, scene_id, im_id)
+                    size = (camera.width, camera.height)  # the canvas is the camera's, never the PNG's
+                    if depth.shape != (camera.height, camera.width):
+                        raise BopFormatError(
+                            f"{dataset.depth_path(split, scene_id, im_id)}: depth image is {depth.shape[1]}x"
+                            f"{depth.shape[0]}; expected the camera's {camera.width}x{camera.height}"
+                        )
+                    results = compute_gt_info_for_image(
+                        renderer, models, gts[(scene_id, im_id)], camera.K, depth, size, delta_mm,
+                        large_canvas=large_canvas,
+                    )
+                    out[scene_id][im_id] = [r.info for r in results if r is not None]
+                    if write_masks:
+                        for r in results:
+                            assert r is not None  # every model was loaded above
+                            for visible, mask in ((False, r.mask), (True, r.mask_visib)):
+                                name = dataset.mask_path(split, scene_id, im_id, r.gt_idx, visible).name
+                                save_png_atomic(stage.mask_dir(visible) / name, mask.astype(np.uint8) * 255)
+                    bar.update(1)
+                stage.commit({im: [i.to_json() for i in infos] for im, infos in out[scene_id].items()})
     finally:
         bar.close()
         if own_renderer:
             renderer.close()
     return out
+
+
+_OUTPUTS = ("mask", "mask_visib")
+_JOURNAL = ".gt_info.journal"
+
+
+class _SceneStage:
+    """Staged outputs of one scene: masks go to hidden ``.mask.stage<PID>`` / ``.mask_visib.stage<PID>``
+    folders and the JSON to ``.scene_gt_info.json.stage<PID>``. :meth:`commit` writes a journal naming
+    the stage, then renames the staged outputs over the old ones. The renames are replayed idempotently
+    (:func:`_roll_forward`) if the commit is cut short, here or by the next run after a kill, so the
+    scene ends either fully old or fully new. Leaving the block before the commit (an error, a kill)
+    removes the stage and keeps the old files."""
+
+    def __init__(self, scene_dir: Path, write_masks: bool) -> None:
+        self.scene_dir = scene_dir
+        self.write_masks = write_masks
+        self.tag = f"stage{os.getpid()}"
+        self.dirs = {v: scene_dir / f".{'mask_visib' if v else 'mask'}.{self.tag}" for v in (False, True)}
+
+    def mask_dir(self, visible: bool) -> Path:
+        return self.dirs[visible]
+
+    def __enter__(self) -> _SceneStage:
+        _recover(self.scene_dir)
+        for d in self.dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+            if self.write_masks:
+                d.mkdir(parents=True)
+        return self
+
+    def commit(self, records: dict[int, Any]) -> None:
+        save_json_atomic(self.scene_dir / f".scene_gt_info.json.{self.tag}", records)
+        with atomic_write(self.scene_dir / _JOURNAL) as handle:  # from here on, the new outputs win
+            handle.write(self.tag)
+        _roll_forward(self.scene_dir, self.tag)
+
+    def __exit__(self, *exc: object) -> None:
+        if (self.scene_dir / _JOURNAL).is_file():
+            _roll_forward(self.scene_dir, self.tag)  # a commit cut short by an exception: finish it
+        for d in self.dirs.values():
+            shutil.rmtree(d, ignore_errors=True)
+        (self.scene_dir / f".scene_gt_info.json.{self.tag}").unlink(missing_ok=True)
+
+
+def _roll_forward(scene_dir: Path, tag: str) -> None:
+    """Move the outputs staged under ``tag`` into place; safe to repeat after a crash at any point."""
+    for name in _OUTPUTS:
+        staged, final, old = scene_dir / f".{name}.{tag}", scene_dir / name, scene_dir / f".{name}.old-{tag}"
+        if staged.is_dir():
+            if final.exists():
+                shutil.rmtree(old, ignore_errors=True)
+                os.replace(final, old)
+            os.replace(staged, final)
+    staged_json = scene_dir / f".scene_gt_info.json.{tag}"
+    if staged_json.is_file():
+        os.replace(staged_json, scene_dir / "scene_gt_info.json")
+    for name in _OUTPUTS:
+        shutil.rmtree(scene_dir / f".{name}.old-{tag}", ignore_errors=True)
+    (scene_dir / _JOURNAL).unlink(missing_ok=True)
+
+
+def _recover(scene_dir: Path) -> None:
+    """Finish a commit that a killed run left journaled, then drop stages that never reached a commit."""
+    journal = scene_dir / _JOURNAL
+    if journal.is_file():
+        _roll_forward(scene_dir, journal.read_text().strip())
+    for leftover in scene_dir.glob(".*.stage*"):
+        if leftover.is_dir():
+            shutil.rmtree(leftover, ignore_errors=True)
+        else:
+            leftover.unlink(missing_ok=True)

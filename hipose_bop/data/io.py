@@ -1,15 +1,26 @@
 """File I/O for BOP datasets: JSON in the BOP toolkit's layout, 16-bit depth PNGs, atomic writes.
 
 Every writer goes through :func:`atomic_write` (temp file in the same folder + ``os.replace``) so an
-interrupted job never leaves a half-written file behind.
+interrupted job never leaves a half-written file behind; the file gets the mode any file the user
+creates gets (0666 minus the umask), not mkstemp's 0600.
+
+Readers (:func:`read_bytes`, :func:`read_text`, :func:`load_json`, :func:`load_image`) are the one
+layer that turns every way a file can be unreadable (missing, a folder, no permission, truncated or
+fake gzip, not UTF-8, not JSON, not an image) into a :class:`BopFormatError` naming the file.
+
+JSON output is strict (RFC 8259, ``allow_nan=False``): a non-finite float (NaN, +-inf) is written
+as ``null`` by default, or refused with ``nonfinite="error"`` (the message names the file and key).
 """
 
 from __future__ import annotations
 
 import contextlib
+import gzip
 import json
+import math
 import os
 import tempfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,7 +31,12 @@ from numpy.typing import NDArray
 __all__ = [
     "BopFormatError",
     "atomic_write",
+    "default_file_mode",
+    "ensure_writable_dir",
+    "read_bytes",
+    "read_text",
     "load_json",
+    "dumps_strict",
     "save_json_atomic",
     "load_image",
     "load_depth_png",
@@ -34,13 +50,28 @@ class BopFormatError(ValueError):
     """A BOP file is missing, unreadable or malformed; the message names file, key and expected form."""
 
 
+def default_file_mode() -> int:
+    """Mode of a file the user creates: 0o666 minus the process umask (read without changing it)."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return 0o666 & ~int(line.split()[1], 8)
+    mask = os.umask(0o022)  # no /proc: read by setting and restoring
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 @contextlib.contextmanager
 def atomic_write(path: str | os.PathLike[str], mode: str = "w") -> Iterator[Any]:
-    """Open a temporary file beside ``path`` and move it onto ``path`` only if the block succeeds."""
+    """Open a temporary file beside ``path`` and move it onto ``path`` only if the block succeeds.
+
+    The temp name is unique (mkstemp); the final file gets :func:`default_file_mode`.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, default_file_mode())
         with os.fdopen(fd, mode) as handle:
             yield handle
         os.replace(tmp_name, path)
@@ -48,6 +79,69 @@ def atomic_write(path: str | os.PathLike[str], mode: str = "w") -> Iterator[Any]
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
         raise
+
+
+def ensure_writable_dir(path: str | os.PathLike[str], what: str = "output folder") -> Path:
+    """Prove that ``path`` (a folder, existing or to be created) can be written, before any long
+    computation, without creating it: a probe file is made and removed in ``path`` or, when it does
+    not exist yet, in its nearest existing ancestor. Raises BopFormatError naming the folder."""
+    path = Path(path)
+    probe_dir = path
+    while not probe_dir.exists() and probe_dir != probe_dir.parent:
+        probe_dir = probe_dir.parent
+    if not probe_dir.is_dir():
+        raise BopFormatError(f"{path}: {what} cannot be created: {probe_dir} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".write-probe.", dir=probe_dir)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as error:
+        raise BopFormatError(f"{path}: {what} is not writable ({error.strerror or error} in {probe_dir})") from None
+    return path
+
+
+# ------------------------------------------------------------------------------------ readers
+
+
+def _check_file(path: Path, what: str) -> Path:
+    if path.is_dir():
+        raise BopFormatError(f"{path}: is a folder; expected a {what}")
+    if not path.is_file():
+        raise BopFormatError(f"{path}: {what} not found")
+    return path
+
+
+def read_bytes(path: str | os.PathLike[str], what: str = "file") -> bytes:
+    """Bytes of a file, gunzipped when it is gzip (``.gz`` name or gzip magic).
+
+    Every failure is a BopFormatError naming the file: missing, a folder, unreadable, a truncated
+    gzip stream or a ``.gz`` whose body is not gzip.
+    """
+    path = _check_file(Path(path), what)
+    try:
+        raw = path.read_bytes()
+    except OSError as error:
+        raise BopFormatError(f"{path}: cannot read the {what} ({error.strerror or error})") from None
+    is_gzip = raw[:2] == b"\x1f\x8b"
+    if path.suffix == ".gz" and not is_gzip:
+        raise BopFormatError(f"{path}: name ends in .gz but the content is not gzip (expected a gzip stream)")
+    if is_gzip:
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError, zlib.error) as error:
+            raise BopFormatError(f"{path}: truncated or corrupt gzip stream ({error})") from None
+    return raw
+
+
+def read_text(path: str | os.PathLike[str], what: str = "file") -> str:
+    """UTF-8 text of a file (a leading BOM is kept; callers decide); decode errors name file and byte."""
+    raw = read_bytes(path, what)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise BopFormatError(
+            f"{path}: byte {error.start} is not UTF-8 ({raw[error.start:error.start + 1]!r}); expected UTF-8 text"
+        ) from None
 
 
 def _int_keys(obj: Any) -> Any:
@@ -64,15 +158,20 @@ def _int_keys(obj: Any) -> Any:
 
 
 def load_json(path: str | os.PathLike[str], keys_to_int: bool = False) -> Any:
-    """Load a JSON file; with ``keys_to_int`` top-level keys that look like ints become ints."""
+    """Load a JSON file (plain or gzip); with ``keys_to_int`` top-level keys that look like ints become ints.
+
+    Raises BopFormatError naming the file (and line:column for syntax errors).
+    """
     path = Path(path)
-    if not path.is_file():
-        raise BopFormatError(f"{path}: file not found")
+    text = read_text(path, "JSON file")
     try:
-        with open(path) as handle:
-            data = json.load(handle)
+        data = json.loads(text[1:] if text.startswith("\ufeff") else text)
     except json.JSONDecodeError as error:
-        raise BopFormatError(f"{path}: not valid JSON ({error})") from error
+        raise BopFormatError(
+            f"{path}:{error.lineno}:{error.colno}: not valid JSON ({error.msg}); expected a JSON document"
+        ) from None
+    except RecursionError:
+        raise BopFormatError(f"{path}: JSON nested too deeply") from None
     return _int_keys(data) if keys_to_int else data
 
 
@@ -86,19 +185,55 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"cannot serialise {type(value).__name__} to JSON")
 
 
-def save_json_atomic(path: str | os.PathLike[str], content: Any) -> None:
-    """Write JSON like bop_toolkit ``inout.save_json``: one top-level entry per line, keys sorted."""
+def _strict(value: Any, nonfinite: str, where: str) -> Any:
+    """Plain-JSON copy of ``value``: numpy types to Python, non-finite floats to None (or an error)."""
+    if isinstance(value, dict):
+        return {k: _strict(v, nonfinite, f"{where}/{k}") for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v, nonfinite, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, np.ndarray):
+        return _strict(value.tolist(), nonfinite, where)
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        value = float(value)
+        if not math.isfinite(value):
+            if nonfinite == "error":
+                raise ValueError(f"{where}: non-finite number {value} cannot be written as strict JSON")
+            return None
+    return value
+
+
+def dumps_strict(content: Any, nonfinite: str = "null", where: str = "<json>", **kwargs: Any) -> str:
+    """``json.dumps`` that always gives strict JSON: non-finite floats -> ``null`` (``nonfinite="null"``)
+    or ValueError naming ``where`` and the key (``nonfinite="error"``)."""
+    if nonfinite not in ("null", "error"):
+        raise ValueError(f"dumps_strict: nonfinite must be 'null' or 'error'; got {nonfinite!r}")
+    kwargs.setdefault("default", _json_default)
+    return json.dumps(_strict(content, nonfinite, where), allow_nan=False, **kwargs)
+
+
+def save_json_atomic(path: str | os.PathLike[str], content: Any, nonfinite: str = "null") -> None:
+    """Write JSON like bop_toolkit ``inout.save_json``: one top-level entry per line, keys sorted.
+
+    Always strict JSON: non-finite floats become ``null`` (or raise with ``nonfinite="error"``).
+    """
+    where = str(path)
+
+    def dump(value: Any, key: str) -> str:
+        return dumps_strict(value, nonfinite, f"{where}:{key}", sort_keys=True)
+
     if isinstance(content, dict):
         items = sorted(content.items(), key=lambda kv: (isinstance(kv[0], str), kv[0]))
-        lines = [
-            f'"{key}": {json.dumps(value, sort_keys=True, default=_json_default)}' for key, value in items
-        ]
+        lines = [f'"{key}": {dump(value, str(key))}' for key, value in items]
         text = "{\n" + ",\n".join(lines) + "\n}" if lines else "{}"
     elif isinstance(content, list):
-        lines = [json.dumps(value, sort_keys=True, default=_json_default) for value in content]
+        lines = [dump(value, f"[{i}]") for i, value in enumerate(content)]
         text = "[\n" + ",\n".join(lines) + "\n]" if lines else "[]"
     else:
-        text = json.dumps(content, sort_keys=True, default=_json_default)
+        text = dump(content, "")
     with atomic_write(path) as handle:
         handle.write(text)
 
@@ -107,13 +242,12 @@ def load_image(path: str | os.PathLike[str]) -> NDArray[Any]:
     """Load an image as stored (uint8 RGB (H,W,3), gray (H,W), or uint16 (H,W))."""
     import imageio.v2 as imageio
 
-    path = Path(path)
-    if not path.is_file():
-        raise BopFormatError(f"{path}: image file not found")
+    path = _check_file(Path(path), "image file")
     try:
         return np.asarray(imageio.imread(path))
     except Exception as error:  # imageio raises many types for corrupt files
-        raise BopFormatError(f"{path}: cannot read image ({error})") from error
+        reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise BopFormatError(f"{path}: cannot read image ({reason}); expected a PNG/JPEG/TIFF image") from None
 
 
 def load_depth_png(path: str | os.PathLike[str], depth_scale: float = 1.0) -> NDArray[np.float32]:

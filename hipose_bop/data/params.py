@@ -1,22 +1,76 @@
 """Dataset parameters (bop_toolkit ``dataset_params`` for the datasets HiPose reports on).
 
-Values are those of ``bop_protocol.md`` §9. Any other dataset (the generated demo included) gets a
+Values are those of ``docs/bop_rules.md`` §9. Any other dataset (the generated demo included) gets a
 generic record read from its files: object ids from ``models_info.json``, image size from
 ``camera*.json``, symmetric objects = those with symmetries in ``models_info.json``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from hipose_bop.data.io import BopFormatError, load_json
 
-__all__ = ["DatasetParams", "KNOWN_DATASETS", "get_dataset_params", "VSD_DELTA_MM"]
+__all__ = [
+    "DatasetParams",
+    "KNOWN_DATASETS",
+    "get_dataset_params",
+    "VSD_DELTA_MM",
+    "check_depth_scale",
+    "check_positive_number",
+    "check_positive_int",
+    "check_cam_K",
+]
 
 # bop_toolkit eval_bop19_pose.py: itodd 5 mm, every other dataset 15 mm.
 VSD_DELTA_MM = {"itodd": 5.0}
 _DEFAULT_VSD_DELTA_MM = 15.0
+
+
+# ------------------------------------------------------------------ BOP rules for dataset parameters
+# (bop_toolkit docs/bop_datasets_format.md): depth_scale multiplies the raw depth to give mm, so it is a
+# finite number > 0; cam_K is a finite 3x3 with fx, fy > 0 and last row (0, 0, 1); image sizes are
+# positive integers; model diameters are finite and > 0; ids are non-negative integers.
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def check_positive_number(value: Any, path: Path | str, key: str, expected: str = "a finite number > 0") -> float:
+    """``value`` as float when it is a finite number > 0, else BopFormatError naming file and key."""
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
+        raise BopFormatError(f"{path}: key '{key}' must be {expected}; got {value!r}")
+    return float(value)
+
+
+def check_depth_scale(value: Any, path: Path | str, key: str = "depth_scale") -> float:
+    """BOP depth_scale (raw depth x scale = mm): a finite number > 0 (0, negatives, null are refused)."""
+    return check_positive_number(value, path, key, "a finite number > 0 (mm per depth unit)")
+
+
+def check_positive_int(value: Any, path: Path | str, key: str) -> int:
+    """A positive integer (image width/height, inst_count), else BopFormatError naming file and key."""
+    if not _is_number(value) or not float(value).is_integer() or value <= 0:
+        raise BopFormatError(f"{path}: key '{key}' must be a positive integer; got {value!r}")
+    return int(value)
+
+
+def check_cam_K(K: NDArray[np.float64], path: Path | str, key: str) -> NDArray[np.float64]:
+    """A BOP intrinsic matrix (3, 3): finite, fx > 0, fy > 0, last row (0, 0, 1)."""
+    K = np.asarray(K, dtype=np.float64).reshape(3, 3)
+    if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0.0, 0.0, 1.0]):
+        raise BopFormatError(
+            f"{path}: key '{key}' must be a finite [fx, 0, cx, 0, fy, cy, 0, 0, 1] with fx, fy > 0; "
+            f"got {K.reshape(-1).tolist()}"
+        )
+    return K
 
 
 @dataclass(frozen=True)
@@ -97,10 +151,10 @@ def _generic_params(dataset_path: Path, name: str) -> DatasetParams:
     cam_path = dataset_path / camera_file
     if cam_path.is_file():
         cam = load_json(cam_path)
-        try:
-            im_size = (int(cam["width"]), int(cam["height"]))
-        except KeyError as error:
-            raise BopFormatError(f"{cam_path}: missing key {error} (expected width and height)") from error
+        if not isinstance(cam, dict) or "width" not in cam or "height" not in cam:
+            raise BopFormatError(f"{cam_path}: missing key 'width' or 'height' (expected width and height)")
+        im_size = (check_positive_int(cam["width"], cam_path, "width"),
+                   check_positive_int(cam["height"], cam_path, "height"))
     test_split = "test"
     scenes: tuple[int, ...] = ()
     test_path = dataset_path / test_split

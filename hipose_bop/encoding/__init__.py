@@ -1,4 +1,4 @@
-"""Hierarchical binary surface encoding (HiPose §3.1, hipose.md §2-3): mesh upsampling, balanced
+"""Hierarchical binary surface encoding (HiPose §3.1, docs/method.md §2-3): mesh upsampling, balanced
 hierarchical 2-means codes, per-code correspondence points, the persisted ``models_codes/`` files,
 and per-pixel / per-point code labels. Region tables live in ``hipose_bop.encoding.tables``
 (imported directly by the solvers)."""

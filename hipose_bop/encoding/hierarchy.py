@@ -1,6 +1,6 @@
 """Balanced hierarchical 2-means: vertices (V, 3) in mm -> d-bit surface codes (V,).
 
-Follows ZebraPose ``Generate_Mesh_with_GT_Color.cpp`` (hipose.md §2.2): at every level each group
+Follows ZebraPose ``Generate_Mesh_with_GT_Color.cpp`` (docs/method.md §2.2): at every level each group
 is split by a 2-means (k-means++ init with 3 trials per centre, ``attempts`` restarts, at most
 ``max_iter`` rounds, stop when every centre moves less than ``eps_mm``; OpenCV's loop structure),
 points are re-assigned to the nearer final centre (ties -> class 0, as ``std::min_element``), and
@@ -212,7 +212,7 @@ def _balanced_split(
     centres: NDArray[np.float64],
     n_groups: int,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """Assign + balance every group (hipose.md §2.2); returns (class per new position, new group
+    """Assign + balance every group (docs/method.md §2.2); returns (class per new position, new group
     ids, new order), the children laid out as group*2 + class in the original's list order."""
     n = points.shape[0]
     sizes = np.bincount(seg, minlength=n_groups)

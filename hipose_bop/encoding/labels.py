@@ -1,4 +1,4 @@
-"""Per-pixel code images and per-point bit targets for training (hipose.md §3).
+"""Per-pixel code images and per-point bit targets for training (docs/method.md §3).
 
 A code image is rendered like the original: the encoded (upsampled) mesh alone, flat per-face
 codes, z-buffered (self-occlusion only, no occlusion by other objects). Here the project renderer

@@ -6,7 +6,7 @@ order, the first use of a vertex keeps its index and every later use appends a d
 vertex belongs to at most one face and carries that face's code. Reading such a file (with the
 matching ``Class_CorresPointXXXXXX.txt``) gives a :class:`SurfaceEncoding` with the authors' exact
 codes, for bit-level parity with their labels and solver inputs; the k-means itself cannot be
-re-run identically (OpenCV RNG, hipose.md §2.2).
+re-run identically (OpenCV RNG, docs/method.md §2.2).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Surface encodings: face labels, per-code correspondence points, the persisted file format and
-the original ``Class_CorresPointXXXXXX.txt`` format (hipose.md §2.3-2.4).
+the original ``Class_CorresPointXXXXXX.txt`` format (docs/method.md §2.3-2.4).
 
 File layout: ``<dataset>/models_codes/obj_XXXXXX.npz`` (compressed npz, no pickles), written
 atomically. ``load_encoding`` re-derives face codes and correspondence points from the stored

@@ -1,4 +1,4 @@
-"""Region tables of a hierarchical 16-bit surface encoding (hipose.md §4.2), as flat arrays.
+"""Region tables of a hierarchical 16-bit surface encoding (docs/method.md §4.2), as flat arrays.
 
 For every prefix length ``b = 1..n_bits`` the ``2^b`` sub-surfaces (regions) are contiguous code
 ranges: prefix ``p`` of length ``b`` holds codes ``p << (n_bits - b) ... ((p + 1) << (n_bits - b)) - 1``.
@@ -83,7 +83,7 @@ def codes_to_prefix(codes: ArrayLike, length: ArrayLike, n_bits: int = 16) -> ND
 def build_region_tables(code_points_mm: ArrayLike, n_bits: int = 16) -> RegionTables:
     """Build the region tables of every level from a (2^n_bits, 3) code-point table in mm.
 
-    Rows may be NaN (codes that received no face, hipose.md §2.3). Raises ValueError for a table of
+    Rows may be NaN (codes that received no face, docs/method.md §2.3). Raises ValueError for a table of
     the wrong shape, a non-NaN infinite value, or a table with no finite row at all.
     """
     if not 1 <= n_bits <= 24:

@@ -1,4 +1,4 @@
-"""Deterministic mesh densification to at least 2^d vertices (hipose.md §2.1).
+"""Deterministic mesh densification to at least 2^d vertices (docs/method.md §2.1).
 
 The original upsampled by hand in MeshLab ("Subdivision Surfaces: Midpoint" for reconstructed
 meshes, "Uniform Mesh Resampling" for CAD meshes). Here both are automatic and deterministic:

@@ -1,5 +1,5 @@
 """BOP19 6D localization evaluation (bop_toolkit ``eval_bop19_pose.py`` -> ``eval_calc_errors.py`` ->
-``eval_calc_scores.py``; bop_protocol §4), computed once into error tables and scored from them.
+``eval_calc_scores.py``; docs/bop_rules.md §4), computed once into error tables and scored from them.
 
 Stage 1 (:func:`compute_error_tables`, parallel over images, cached as parquet): for every BOP19 target
 (scene, im, obj) the estimates are sorted by score (stable) and the first ``inst_count`` kept; each kept
@@ -15,24 +15,32 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+import shutil
+import signal
+import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 from tqdm import tqdm
 
+from hipose_bop import __version__
 from hipose_bop.data import BopDataset
+from hipose_bop.data.bop import load_mesh_geometry
+from hipose_bop.data.io import BopFormatError, dumps_strict, ensure_writable_dir
 from hipose_bop.metrics.batch import mspd_batch, mssd_batch, resolve_device
 from hipose_bop.metrics.pose_error import PointModel, mspd, mssd, overlapping_sphere_projections, vsd_from_depths
 from hipose_bop.metrics.symmetry import get_symmetry_transformations, symmetries_to_arrays
 from hipose_bop.results import PoseEstimate, estimates_to_image_times, load_bop19_csv, parse_result_filename
 
 from .matching import calc_localization_scores, match_group_multi_threshold, valid_gt_mask
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "Bop19Config",
@@ -45,7 +53,7 @@ __all__ = [
     "write_scores",
 ]
 
-ENGINE_VERSION = "bop19-errors-v1"  # bump when the error computation changes (invalidates caches)
+ENGINE_VERSION = "bop19-errors-v2"  # bump when the error computation changes (v2: VSD snaps to 1/256 px as GL)
 
 
 def _grid(start: float, stop: float, step: float) -> tuple[float, ...]:
@@ -150,9 +158,25 @@ class _WorkerSetup:
     delta_mm: float
     renderer_factory: Callable[[int, int], Any] | None
     device: str | None = None
+    compute_vsd: bool = True  # False for BOP24 (MSSD and MSPD only): VSD columns NaN, nothing rendered
 
 
 _STATE: dict[str, Any] = {}
+
+
+def _die_with_parent() -> None:
+    """In a pool worker: ignore SIGINT (the parent tears the pool down; Ctrl-C reaches the whole process
+    group) and, on Linux, get SIGTERM when the parent dies, so a killed evaluation leaves no orphan."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+        if os.getppid() == 1:  # the parent died before prctl
+            os._exit(1)
+    except (OSError, AttributeError):
+        pass
 
 
 def _worker_init(setup: _WorkerSetup) -> None:
@@ -172,7 +196,7 @@ def _model(obj_id: int) -> dict[str, Any]:
         info = ds.models_info("eval")
         if obj_id not in info:
             raise ValueError(f"{ds.models_dir('eval') / 'models_info.json'}: no entry for target object {obj_id}")
-        mesh = ds.load_model(obj_id, "eval")
+        mesh = load_mesh_geometry(ds.model_path(obj_id, "eval"))  # vertices + faces: no trimesh, no normals
         syms = symmetries_to_arrays(get_symmetry_transformations(info[obj_id], setup.config.max_sym_disc_step))
         models[obj_id] = {
             "mesh": mesh,
@@ -216,7 +240,9 @@ def _vsd_renderer(width: int, height: int, obj_id: int) -> Any:
     if cpu is None or (cpu.width, cpu.height) != (width, height):
         from hipose_bop.render import CpuDepthRenderer
 
-        cpu = _STATE["cpu_renderer"] = CpuDepthRenderer(width, height, fallback=_LazyGlDepth(width, height))
+        # 8 subpixel bits: the silhouettes of the toolkit's vispy renderer (llvmpipe / GPUs snap vertices).
+        cpu = _STATE["cpu_renderer"] = CpuDepthRenderer(width, height, fallback=_LazyGlDepth(width, height),
+                                                        subpixel_bits=8)
     if not cpu.has_object(obj_id):
         mesh = _model(obj_id)["mesh"]
         cpu.add_object(obj_id, mesh.vertices_mm, mesh.faces)
@@ -249,7 +275,9 @@ def _image_errors(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, 
                     "est_id": group.est_ids[e], "gt_id": gt_id, "score": group.scores[e],
                 }
                 # VSD shortcut: spheres of radius d/2 whose projections cannot overlap -> error 1.
-                if overlapping_sphere_projections(0.5 * diameter, t_e, gt.t_mm):
+                if not setup.compute_vsd:
+                    errs = [float("nan")] * n_taus
+                elif overlapping_sphere_projections(0.5 * diameter, t_e, gt.t_mm):
                     if depth_test is None:
                         depth_test = ds.depth_mm(setup.split, job.scene_id, job.im_id)
                     renderer = _vsd_renderer(camera.width, camera.height, group.obj_id)
@@ -346,13 +374,119 @@ def _build_jobs(estimates: Sequence[PoseEstimate], targets: Sequence[Any]) -> li
     return sorted(jobs.values(), key=lambda j: (j.scene_id, j.im_id))
 
 
-def _cache_key(results_csv: Path, root: Path, dataset: str, split: str, cfg: Bop19Config, delta: float) -> str:
+def _file_digest(h: Any, path: Path) -> None:
+    """Feed a file's name and content (or its absence) into a hash."""
+    h.update(path.name.encode() + b"\0")
+    if not path.is_file():
+        h.update(b"<absent>")
+        return
+    with open(path, "rb") as handle:
+        for chunk in iter(lambda: handle.read(1 << 20), b""):
+            h.update(chunk)
+
+
+def _cache_key(results_csv: Path, ds: BopDataset, split: str, targets: Sequence[Any], cfg: Bop19Config,
+               delta: float, allow_non_rotation: bool = False) -> str:
+    """Content hash of every input the error tables depend on: the results CSV, the target list, the
+    eval models (models_info.json + each target object's PLY), the dataset camera file and per target
+    scene scene_gt.json, scene_gt_info.json and scene_camera.json (K, depth_scale), each target
+    image's depth PNG, the dataset parameters, the evaluation parameters and the code version. The
+    dataset's location is not part of it: a moved dataset keeps its cache, an edited one never hits."""
     h = hashlib.sha256()
-    h.update(results_csv.read_bytes())
-    h.update(json.dumps([ENGINE_VERSION, str(root.resolve()), dataset, split, delta, cfg.vsd_taus,
+    _file_digest(h, results_csv)
+    _file_digest(h, ds.path / cfg.targets_filename)
+    models = ds.models_dir("eval")
+    _file_digest(h, models / "models_info.json")
+    for obj_id in sorted({t.obj_id for t in targets}):
+        _file_digest(h, ds.model_path(obj_id, "eval"))
+    _file_digest(h, ds.path / ds.params.camera_file)
+    images = sorted({(t.scene_id, t.im_id) for t in targets})
+    for scene_id in sorted({s for s, _ in images}):
+        scene = ds.scene_path(split, scene_id)
+        for name in ("scene_gt.json", "scene_gt_info.json", "scene_camera.json"):
+            _file_digest(h, scene / name)
+    for scene_id, im_id in images:
+        try:
+            _file_digest(h, ds.depth_path(split, scene_id, im_id))
+        except BopFormatError:
+            h.update(f"<no depth {scene_id}/{im_id}>".encode())
+    h.update(json.dumps([ENGINE_VERSION, __version__, ds.name, split, delta, repr(ds.params), cfg.vsd_taus,
                          cfg.vsd_normalized_by_diameter, cfg.vsd_cost, cfg.max_sym_disc_step,
-                         cfg.targets_filename, cfg.vsd_renderer]).encode())
+                         cfg.targets_filename, cfg.vsd_renderer, allow_non_rotation]).encode())
     return h.hexdigest()[:20]
+
+
+def _load_cached_tables(cache_path: Path) -> ErrorTables | None:
+    """Error tables of a cache folder; None (with a warning, the folder removed) when it is corrupt."""
+    if not cache_path.is_dir():
+        return None
+    try:
+        meta = json.loads((cache_path / "meta.json").read_text(encoding="utf-8"))
+        meta["diameters"] = {int(k): v for k, v in meta["diameters"].items()}
+        import pandas as pd
+
+        return ErrorTables(pd.read_parquet(cache_path / "errors.parquet"),
+                           pd.read_parquet(cache_path / "gts.parquet"), meta)
+    except Exception as error:  # any corruption (JSON, parquet, missing file): recompute
+        warnings.warn(f"{cache_path}: corrupt evaluation cache ({type(error).__name__}: "
+                      f"{str(error).splitlines()[0] if str(error) else ''}); recomputing", stacklevel=3)
+        shutil.rmtree(cache_path, ignore_errors=True)
+        return None
+
+
+def _clean_stale_tmp(cache_dir: Path) -> None:
+    """Remove ``errors_*.tmp<PID>`` folders left by evaluations that were killed (PID no longer alive)."""
+    if not cache_dir.is_dir():
+        return
+    for tmp in cache_dir.glob("errors_*.tmp*"):
+        pid_text = tmp.name.rsplit(".tmp", 1)[-1]
+        if not pid_text.isdigit():
+            continue
+        pid = int(pid_text)
+        if pid != os.getpid():
+            try:
+                os.kill(pid, 0)
+                continue  # a live process is writing it
+            except ProcessLookupError:
+                pass
+            except PermissionError:
+                continue  # alive, another user's
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _check_target_models(ds: BopDataset, targets: Sequence[Any],
+                         targets_filename: str = "test_targets_bop19.json") -> dict[int, Any]:
+    """Every target object needs an eval model and a models_info entry (else its recall would be a silent 0)."""
+    info = ds.models_info("eval")
+    info_path = ds.models_dir("eval") / "models_info.json"
+    for obj_id in sorted({t.obj_id for t in targets}):
+        if obj_id not in info:
+            raise BopFormatError(f"{info_path}: no entry for target object {obj_id} "
+                                 f"(every object of {ds.path / targets_filename} needs one)")
+        if not ds.has_model(obj_id, "eval"):
+            raise BopFormatError(f"{ds.model_path(obj_id, 'eval')}: model of target object {obj_id} not found "
+                                 "(every target object needs an eval model)")
+    return info
+
+
+def _warn_untargeted(estimates: Sequence[PoseEstimate], targets: Sequence[Any], obj_ids: Sequence[int],
+                     results_csv: Path) -> None:
+    """Warn about estimates that cannot score: unknown object, scene or image (bop_toolkit ignores them)."""
+    scenes = {t.scene_id for t in targets}
+    images = {(t.scene_id, t.im_id) for t in targets}
+    known = set(obj_ids)
+    kinds: dict[str, list[PoseEstimate]] = {}
+    for est in estimates:
+        if est.obj_id not in known:
+            kinds.setdefault("unknown object", []).append(est)
+        elif est.scene_id not in scenes:
+            kinds.setdefault("scene without targets", []).append(est)
+        elif (est.scene_id, est.im_id) not in images:
+            kinds.setdefault("image without targets", []).append(est)
+    for kind, ests in kinds.items():
+        e = ests[0]
+        warnings.warn(f"{results_csv}: {len(ests)} estimate(s) for a {kind} are ignored (first: scene {e.scene_id} "
+                      f"image {e.im_id} object {e.obj_id})", stacklevel=3)
 
 
 def _resolve_split(ds: BopDataset, name_split: str | None, name_split_type: str | None, split: str | None) -> str:
@@ -378,12 +512,15 @@ def compute_error_tables(
     renderer_factory: Callable[[int, int], Any] | None = None,
     progress: bool = True,
     device: str | None = None,
+    allow_non_rotation: bool = False,
 ) -> ErrorTables:
     """Stage 1: per-estimate VSD / MSSD / MSPD errors against every GT of the same object, for the
-    BOP19 targets only. n_workers: processes, one image per task (None = all cores, 1 = in this
-    process; more than one spawns interpreters, so scripts must call this under an
-    ``if __name__ == "__main__":`` guard); cache_dir: where the error tables are cached (keyed by the
-    results file content and the parameters)."""
+    BOP19 targets only. n_workers: processes, one image per task (None = automatic: in this process
+    for small submissions, else up to all cores; 1 = in this process; more than one spawns
+    interpreters, so scripts must call this under an ``if __name__ == "__main__":`` guard);
+    cache_dir: where the error tables are cached (keyed by the content of every input, see
+    :func:`_cache_key`; checked writable before any computation);
+    allow_non_rotation: score rotation matrices that are not rotations, with a warning."""
     cfg = config or Bop19Config()
     results_csv = Path(results_csv)
     root = Path(dataset_root)
@@ -399,27 +536,30 @@ def compute_error_tables(
     split = _resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
     delta = float(cfg.vsd_delta_mm if cfg.vsd_delta_mm is not None else ds.params.vsd_delta_mm)
 
+    targets = ds.targets_bop19(cfg.targets_filename)
+    _check_target_models(ds, targets, cfg.targets_filename)
     cache_path = None
     if cache_dir is not None:
-        key = _cache_key(results_csv, root, dataset, split, cfg, delta)
-        cache_path = Path(cache_dir) / f"errors_{key}"
-        if (cache_path / "meta.json").is_file():
-            meta = json.loads((cache_path / "meta.json").read_text())
-            meta["diameters"] = {int(k): v for k, v in meta["diameters"].items()}
-            return ErrorTables(pd.read_parquet(cache_path / "errors.parquet"),
-                               pd.read_parquet(cache_path / "gts.parquet"), meta)
+        cache_root = ensure_writable_dir(cache_dir, "evaluation cache folder")
+        _clean_stale_tmp(cache_root)
+        key = _cache_key(results_csv, ds, split, targets, cfg, delta, allow_non_rotation)
+        cache_path = cache_root / f"errors_{key}"
+        cached = _load_cached_tables(cache_path)
+        if cached is not None:
+            return cached
 
-    estimates = load_bop19_csv(results_csv)
+    estimates = load_bop19_csv(results_csv, allow_non_rotation=allow_non_rotation)
     times = estimates_to_image_times(estimates)
-    targets = ds.targets_bop19(cfg.targets_filename)
+    _warn_untargeted(estimates, targets, ds.params.obj_ids or list(ds.models_info("eval")), results_csv)
     jobs = _build_jobs(estimates, targets)
     inst_counts: dict[tuple[int, int], dict[int, int]] = {}
     for t in targets:
         inst_counts.setdefault((t.scene_id, t.im_id), {})[t.obj_id] = t.inst_count
     setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory, resolve_device(device))
 
-    n_workers = (os.cpu_count() or 1) if n_workers is None else max(1, int(n_workers))
-    n_workers = min(n_workers, len(jobs))  # spawning costs seconds per worker
+    n_pairs = sum(len(g.est_ids) * inst_counts.get((j.scene_id, j.im_id), {}).get(g.obj_id, 1)
+                  for j in jobs for g in j.groups)  # a lower bound: GTs beyond inst_count are not known yet
+    n_workers = _auto_workers(n_workers, len(jobs), n_pairs, with_vsd=True)
     rows: list[dict[str, Any]] = []
     gt_rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=f"BOP19 errors {dataset}/{split}", unit="im", disable=not progress)
@@ -441,15 +581,21 @@ def compute_error_tables(
         # with BrokenProcessPool instead of hanging when a worker dies (e.g. a script calling this
         # outside an `if __name__ == "__main__":` guard).
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_pool_init,
-                                 initargs=(setup, inst_counts)) as pool:
+        pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_pool_init, initargs=(setup, inst_counts))
+        try:
             futures = [pool.submit(_worker_run, job) for job in jobs]
             for future in as_completed(futures):
                 r, g = future.result()
                 rows.extend(r)
                 gt_rows.extend(g)
                 bar.update(1)
+        except BaseException:
+            _kill_pool(pool)  # SIGINT/SIGTERM or a failed image: no worker may outlive this call
+            raise
+        pool.shutdown(wait=True)
     bar.close()
+
+    import pandas as pd  # here, not at module level: spawned workers never need it (~1 s of start-up each)
 
     errors = pd.DataFrame(rows, columns=_error_columns(len(cfg.vsd_taus)))
     errors = errors.sort_values(["scene_id", "im_id", "obj_id", "est_id", "gt_id"], kind="stable")
@@ -478,7 +624,41 @@ def compute_error_tables(
     return tables
 
 
+# Start-up cost of one spawned worker (interpreter, numpy/scipy/pandas/numba imports, cached numba
+# functions, dataset JSON) and the cost of one (estimate, GT) pair, measured on 2 loaded cores (see
+# benchmarks/bench_small_submission.py): spawning pays off only when the pairs take longer than that.
+_SPAWN_S = 2.5
+_PAIR_S = {True: 0.006, False: 0.0008}  # with VSD (CPU rasteriser, 2 renders shared per GT), MSSD+MSPD only
+
+
+def _auto_workers(n_workers: int | None, n_jobs: int, n_pairs: int, with_vsd: bool) -> int:
+    """Processes for the error stage, one image per task: ``n_workers`` when given (at most one per
+    image); None = automatic: 1 (no spawn at all) while the work of ``n_pairs`` pairs is below twice the
+    start-up cost of a worker, else about one worker per start-up cost of work, up to all cores."""
+    if n_workers is not None:
+        return max(1, min(int(n_workers), n_jobs))
+    work_s = n_pairs * _PAIR_S[with_vsd]
+    if work_s < 2 * _SPAWN_S:
+        return 1
+    return max(1, min(os.cpu_count() or 1, n_jobs, int(work_s // _SPAWN_S)))
+
+
+def _kill_pool(pool: ProcessPoolExecutor) -> None:
+    """Cancel pending images and terminate the workers now (shutdown(wait=True) would finish them all)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in processes:
+        proc.join(timeout=5)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=5)
+
+
 def _pool_init(setup: _WorkerSetup, inst_counts: dict) -> None:
+    _die_with_parent()
     _worker_init(setup)
     _STATE["inst_counts"] = inst_counts
 
@@ -500,19 +680,46 @@ def _valid_flags(gts: pd.DataFrame, inst_counts: dict[tuple[int, int], dict[int,
 
 def _save_tables_atomic(path: Path, tables: ErrorTables) -> None:
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    tmp.mkdir(parents=True, exist_ok=True)
-    tables.errors.to_parquet(tmp / "errors.parquet", index=False)
-    tables.gts.to_parquet(tmp / "gts.parquet", index=False)
-    (tmp / "meta.json").write_text(json.dumps(tables.meta, indent=1, sort_keys=True))
     try:
+        tmp.mkdir(parents=True, exist_ok=True)
+        tables.errors.to_parquet(tmp / "errors.parquet", index=False)
+        tables.gts.to_parquet(tmp / "gts.parquet", index=False)
+        (tmp / "meta.json").write_text(dumps_strict(tables.meta, where=str(path / "meta.json"), indent=1,
+                                                    sort_keys=True))
         os.replace(tmp, path)
     except OSError:  # another run cached the same key first; keep theirs
-        for f in tmp.iterdir():
-            f.unlink()
-        tmp.rmdir()
+        shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 # ------------------------------------------------------------------------------------ stage 2
+
+
+def _match_groups(tables: ErrorTables) -> list[tuple[NDArray, NDArray, NDArray, int, int, NDArray, NDArray]]:
+    """Per (scene, im, obj) group of the error table: row indices, estimate / GT position of each row,
+    the group's shape, the estimates' scores and the GT rows in ``tables.gts``. Computed once per
+    table and reused by every error column (plain arrays: pandas indexing per group was most of stage 2)."""
+    cached = getattr(tables, "_match_groups_cache", None)
+    if cached is not None and cached[0] is tables.errors:
+        return cached[1]
+    gts, err = tables.gts, tables.errors
+    gt_index = {key: i for i, key in enumerate(zip(gts["scene_id"].tolist(), gts["im_id"].tolist(),
+                                                   gts["gt_id"].tolist()))}
+    scene, im = err["scene_id"].to_numpy(), err["im_id"].to_numpy()
+    est, gt, score = err["est_id"].to_numpy(), err["gt_id"].to_numpy(), err["score"].to_numpy(dtype=np.float64)
+    groups = []
+    for idx in err.groupby(["scene_id", "im_id", "obj_id"], sort=False).indices.values():
+        est_ids, est_pos = np.unique(est[idx], return_inverse=True)
+        gt_ids, gt_pos = np.unique(gt[idx], return_inverse=True)
+        scores = np.zeros(len(est_ids))
+        scores[est_pos] = score[idx]
+        s0, i0 = int(scene[idx[0]]), int(im[idx[0]])
+        rows = np.array([gt_index[(s0, i0, int(g))] for g in gt_ids])
+        groups.append((idx, est_pos.reshape(-1), gt_pos.reshape(-1), len(est_ids), len(gt_ids), scores, rows))
+    tables._match_groups_cache = (tables.errors, groups)  # type: ignore[attr-defined]
+    return groups
 
 
 def _match_all(tables: ErrorTables, column: str, ths: NDArray[np.float64], scale: NDArray[np.float64]) -> NDArray:
@@ -521,22 +728,13 @@ def _match_all(tables: ErrorTables, column: str, ths: NDArray[np.float64], scale
     matched = np.zeros((len(ths), len(gts)), dtype=bool)
     if len(tables.errors) == 0:
         return matched
-    gt_index = {key: i for i, key in enumerate(zip(gts["scene_id"], gts["im_id"], gts["gt_id"]))}
     valid = gts["valid"].to_numpy()
-    err = tables.errors
-    values = err[column].to_numpy(dtype=np.float64) * scale
-    for _, idx in err.groupby(["scene_id", "im_id", "obj_id"], sort=False).indices.items():
-        sub = err.iloc[idx]
-        est_ids, est_pos = np.unique(sub["est_id"].to_numpy(), return_inverse=True)
-        gt_ids, gt_pos = np.unique(sub["gt_id"].to_numpy(), return_inverse=True)
-        E = np.full((len(est_ids), len(gt_ids)), np.inf)
+    values = tables.errors[column].to_numpy(dtype=np.float64) * scale
+    for idx, est_pos, gt_pos, n_est, n_gt, scores, rows in _match_groups(tables):
+        E = np.full((n_est, n_gt), np.inf)
         E[est_pos, gt_pos] = values[idx]
-        scores = np.zeros(len(est_ids))
-        scores[est_pos] = sub["score"].to_numpy()
         # est_id = file order, so a stable sort by score over est_id order breaks ties like bop_toolkit.
-        rows = np.array([gt_index[(int(sub["scene_id"].iloc[0]), int(sub["im_id"].iloc[0]), int(g))] for g in gt_ids])
-        m = match_group_multi_threshold(scores, E, ths, valid[rows])
-        matched[:, rows] |= m
+        matched[:, rows] |= match_group_multi_threshold(scores, E, ths, valid[rows])
     return matched
 
 
@@ -635,13 +833,14 @@ def evaluate_bop19(
     config: Bop19Config | None = None,
     progress: bool = True,
     device: str | None = None,
+    allow_non_rotation: bool = False,
 ) -> Scores:
     """Full BOP19 evaluation of a results CSV: dataset from the file name (METHOD_DATASET-SPLIT.csv)
     unless given; errors cached in ``cache_dir`` so re-scoring with other thresholds is instant.
     device: None = numpy (pruned, fastest per CPU core), "cuda" / "cpu" = the torch brute-force MSSD
     and MSPD (same values), "auto" = "cuda" when available."""
     tables = compute_error_tables(results_csv, dataset_root, dataset, split, config, n_workers, cache_dir,
-                                  renderer_factory, progress, device)
+                                  renderer_factory, progress, device, allow_non_rotation)
     return score_error_tables(tables, config)
 
 

@@ -1,7 +1,7 @@
-"""Literature metrics (bop_protocol §10): ADD(-S) recall at 0.1 d (LM-O style) and the PoseCNN AUC of
+"""Literature metrics (docs/bop_rules.md §10): ADD(-S) recall at 0.1 d (LM-O style) and the PoseCNN AUC of
 ADD-S / ADD(-S) up to 10 cm (YCB-V style), with per-object tables.
 
-Symmetric-object sets are named presets (§10.3): ``"paper"`` = HiPose's ``*_symmetry_obj`` (= the
+Symmetric-object sets are named presets (docs/bop_rules.md §10.3): ``"paper"`` = HiPose's ``*_symmetry_obj`` (= the
 paper's starred objects, the PoseCNN convention for YCB-V), ``"bop"`` = bop_toolkit's
 ``symmetric_obj_ids``. They differ only on YCB-V.
 """
@@ -44,7 +44,7 @@ def auc_posecnn(errors_m: ArrayLike, max_threshold_m: float = 0.1) -> float:
     YCB_Video_toolbox ``evaluate_poses_keyframe.m``, HiPose ``compute_auc_posecnn``), in [0, 1].
 
     errors_m: (n,) errors in **metres** (failures as inf or any value > max). Steps exactly as
-    bop_protocol §10.2: sort; > max -> inf; acc = (1..n)/n; keep finite; mrec = [0, d, max],
+    docs/bop_rules.md §10.2: sort; > max -> inf; acc = (1..n)/n; keep finite; mrec = [0, d, max],
     mpre = [0, acc, acc_last]; running max; sum of (mrec[i] - mrec[i-1]) mpre[i] over changes, / max.
     NaN when no error is within the range (as the original).
     """

@@ -47,9 +47,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
+
+from hipose_bop._numba_cache import njit  # numba.njit, with a user cache when the package is read-only
 
 __all__ = ["NearestGrid"]
 

@@ -1,7 +1,7 @@
 """BOP pose errors with bop_toolkit's argument order and units (``bop_toolkit_lib/pose_error.py``).
 
 Units: vertices, translations and depth in mm, rotations (3, 3), K (3, 3); errors in mm (add, adi,
-mssd, te), px (mspd, proj), degrees (re) or unitless (vsd, cus). Semantics follow bop_protocol §2 to
+mssd, te), px (mspd, proj), degrees (re) or unitless (vsd, cus). Semantics follow docs/bop_rules.md §2 to
 the letter; speed comes from exact reformulations, not approximations:
 
 - MSSD: for a fixed symmetry the distance ``|A x + b|`` is convex in x, so its maximum over the
@@ -419,7 +419,7 @@ def vsd_from_depths(
     diameter: float,
     cost_type: str = "step",
 ) -> list[float]:
-    """VSD for already rendered depths (H, W) [mm]; one error per tau (bop_protocol §2, vsd steps 2-4).
+    """VSD for already rendered depths (H, W) [mm]; one error per tau (docs/bop_rules.md §2, vsd steps 2-4).
 
     Only pixels where depth_est > 0 or depth_gt > 0 can be visible, so the distance images and masks
     are computed there alone (same values as the full-image computation).

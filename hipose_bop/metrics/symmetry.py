@@ -4,7 +4,7 @@ Discrete: the identity plus one (R, t) per ``symmetries_discrete`` entry (row-ma
 Continuous: per axis, n = ceil(pi / max_sym_disc_step) rotations by i * 2 pi / n (i = 0..n-1) about the
 unit axis (Gohlke's ``transformations.rotation_matrix``), t_i = -R_i offset + offset. With any continuous
 transform, the result is every (discrete d, continuous c) pair, R = R_c R_d, t = R_c t_d + t_c, with the
-discrete index outermost (bop_protocol §3).
+discrete index outermost (docs/bop_rules.md §3).
 """
 
 from __future__ import annotations

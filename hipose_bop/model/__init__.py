@@ -1,4 +1,4 @@
-"""The HiPose network (`hipose.md` §6): presets, pure-torch RandLA point branch, PSP decoder,
+"""The HiPose network (`docs/method.md` §6): presets, pure-torch RandLA point branch, PSP decoder,
 the FFB6D-style fusion network and the original-checkpoint converter."""
 
 from hipose_bop.model.convert import (

@@ -1,4 +1,4 @@
-"""Training augmentations (spec hipose.md §9.2, §9.4, §14.5): box jitter, colour, depth.
+"""Training augmentations (docs/method.md §9.2, §9.4, §14.5): box jitter, colour, depth.
 
 Every function takes a ``np.random.Generator``; nothing touches the global RNG.
 
@@ -15,7 +15,7 @@ Every function takes a ``np.random.Generator``; nothing touches the global RNG.
   The colour ops are channel-symmetric, so the result does not depend on RGB vs BGR order.
 - ``augment_depth_megapose``: MegaPose's depth transforms (blur, ellipse dropout, Gaussian noise,
   missing pixels), each with p = 0.3, on depth in **mm** (MegaPose works in m: σ = 0.01 m =
-  10 mm). The released HiPose configs turn depth augmentation off; the paper uses it (§14.5),
+  10 mm). The released HiPose configs turn depth augmentation off; the paper uses it (docs/method.md §14.5),
   so the presets enable it (``dataset.depth_aug: megapose``).
 """
 

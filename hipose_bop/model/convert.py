@@ -1,15 +1,15 @@
 """Original HiPose checkpoints <-> our :class:`~hipose_bop.model.network.HiPoseNet`.
 
-Decision: our module names equal the original's (`hipose.md` §6.6 key lists), so the key mapping is
+Decision: our module names equal the original's (`docs/method.md` §6.6 key lists), so the key mapping is
 the identity; the converter's work is unwrapping and validation:
 
 * the file is untrusted: always ``torch.load(path, map_location="cpu", weights_only=True)``;
 * the original train.py saves ``{model_state_dict, optimizer_state_dict, iteration_step,
-  best_score}`` (§11); we also accept ``state_dict`` / ``model`` / ``net`` wrappers and a bare
+  best_score}`` (docs/method.md §11); we also accept ``state_dict`` / ``model`` / ``net`` wrappers and a bare
   state dict;
 * ``module.`` (DataParallel / DDP) and ``_orig_mod.`` (torch.compile) prefixes are stripped;
 * every key is checked against the model, shape by shape, and the tied `final` conv
-  (``cnn_up_stages.2.0.0.*`` = ``cnn_up_stages.3.1.0.*``, pitfall 5) must hold equal tensors.
+  (``cnn_up_stages.2.0.0.*`` = ``cnn_up_stages.3.1.0.*``, docs/method.md §17.5) must hold equal tensors.
 
 The reverse, :func:`ours_to_original` / :func:`save_original_checkpoint`, writes the original
 layout, so a round trip is exact.
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +36,7 @@ __all__ = [
     "WRAPPER_KEYS",
     "STRIPPED_PREFIXES",
     "read_key_list",
+    "describe_load_failure",
     "load_checkpoint_file",
     "extract_state_dict",
     "original_to_ours",
@@ -99,7 +101,7 @@ class ConversionReport:
 
 
 def read_key_list(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
-    """Parse a spec key list (``key<TAB>(d0, d1, ...)`` per line, `hipose.md` §6.6) into key -> shape."""
+    """Parse a spec key list (``key<TAB>(d0, d1, ...)`` per line, `docs/method.md` §6.6) into key -> shape."""
     path = Path(path)
     out: dict[str, tuple[int, ...]] = {}
     for line_no, line in enumerate(path.read_text().splitlines(), start=1):
@@ -120,13 +122,33 @@ def load_checkpoint_file(path: str | os.PathLike[str]) -> Any:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint: no such file {path}")
+    if path.is_dir():
+        raise CheckpointError(f"checkpoint {path}: is a folder; expected a .pth/.pt file")
     try:
-        return torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as error:  # untrusted bytes: any parser failure (IndexError, UnpicklingError, ...)
         raise CheckpointError(
             f"checkpoint {path}: cannot be read as a weights-only torch file "
-            f"(expected a state dict or {{'model_state_dict': ...}}): {str(error).splitlines()[0]}"
-        ) from error
+            f"(expected a state dict or {{'model_state_dict': ...}}): {describe_load_failure(error)}"
+        ) from None
+
+
+def describe_load_failure(error: BaseException) -> str:
+    """Short reason of a ``torch.load`` failure (torch's own messages are long, may be empty, and
+    suggest ``weights_only=False``, which must never be done with untrusted files)."""
+    import pickle
+
+    text = str(error).strip()
+    if isinstance(error, EOFError) or (isinstance(error, IndexError) and not text):
+        return "empty or truncated file"
+    if isinstance(error, pickle.UnpicklingError):
+        return "foreign or unsafe pickle content, refused"
+    if isinstance(error, RuntimeError) and "zip archive" in text:
+        return "truncated or corrupt zip archive"
+    first = text.splitlines()[0] if text else ""
+    return f"{type(error).__name__}: {first[:160]}" if first else type(error).__name__
 
 
 def _strip_prefixes(state: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
@@ -268,7 +290,7 @@ def detect_preset(
 ) -> str:
     """Name of the preset whose network matches the checkpoint key by key and shape by shape.
 
-    Useful for the released checkpoints, believed to be `convnext_base` (`hipose.md` §6.1,
+    Useful for the released checkpoints, believed to be `convnext_base` (`docs/method.md` §6.1,
     [unverified]). Candidates are built on the meta device (no memory, no init cost); ``overrides``
     are applied to each (e.g. ``n_code_bits``). Raises a :class:`CheckpointError` listing the closest
     candidate's report when none matches.

@@ -1,4 +1,4 @@
-"""HiPose network inputs from one RGB-D frame and a 2D box (spec hipose.md §3.2, §6.2, §9.2-9.3).
+"""HiPose network inputs from one RGB-D frame and a 2D box (docs/method.md §3.2, §6.2, §9.2-9.3).
 
 Pipeline (``frame_to_crop_inputs``):
 box (xywh px) -> padded box (x1.5, ``pad_box_xywh``) -> square box (``box_to_square_box``) ->
@@ -7,7 +7,7 @@ box (xywh px) -> padded box (x1.5, ``pad_box_xywh``) -> square box (``box_to_squ
 (``depth_mm_to_xyz_m``) -> normals (``hipose_bop.model.normals``) -> 2730 sampled valid pixels
 (``sample_point_indices``) -> 9-channel point input, targets.
 
-Parity decisions (spec §17), each with a switch where both are useful:
+Parity decisions (docs/method.md §17), each with a switch where both are useful:
 - **Colour order** (``color_order``, default ``"bgr"`` = parity): the original reads images
   with cv2 (BGR), hands them to torchvision as if RGB and normalises them with the ImageNet
   RGB mean/std, and puts *raw BGR 0-255* colours into the point cloud. Pretrained released
@@ -292,7 +292,7 @@ def frame_to_crop_inputs(
 def crop_inputs_to_network_dict(
     inputs: CropInputs, point_index_builder: object | None = None
 ) -> dict[str, torch.Tensor]:
-    """Tensors (no batch dimension) under the original's input names (spec §6.2): ``rgb``
+    """Tensors (no batch dimension) under the original's input names (docs/method.md §6.2): ``rgb``
     (3, S, S), ``cld_rgb_nrm`` (9, N), ``choose`` (1, N), plus the per-level neighbour indices
     from ``point_index_builder(xyz_map_m (S, S, 3) tensor, choose (N,) tensor) -> dict`` (e.g.
     ``functools.partial(hipose_bop.model.randla.build_point_indices, config=net_config)``) when

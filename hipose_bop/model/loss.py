@@ -1,4 +1,4 @@
-"""HiPose training loss (spec hipose.md §7, §14.4): mask loss + alpha * code loss.
+"""HiPose training loss (docs/method.md §7, §14.4): mask loss + alpha * code loss.
 
 Two variants, chosen with ``kind``:
 

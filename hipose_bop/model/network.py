@@ -1,6 +1,6 @@
 """HiPose network: FFB6D full-flow bidirectional RGB/point fusion with a mask + code head.
 
-Pure PyTorch re-implementation of HiPose `models/ffb6d.py` (`hipose.md` §6). The RGB branch is a
+Pure PyTorch re-implementation of HiPose `models/ffb6d.py` (`docs/method.md` §6). The RGB branch is a
 timm ConvNeXt stem + stages 0-2, then PSP and PSPNet up-sampling; the point branch is RandLA-Net;
 point-to-RGB (p2r) and RGB-to-point (r2p) fusion happen at the 4 encoder and 3 decoder levels; the
 head maps the fused per-point features to 1 mask logit and d code logits.
@@ -9,11 +9,11 @@ Module attribute names equal the original's (`cnn_pre_stages`, `rndla_ds_stages`
 `ds_fuse_r2p_pre_layers`, ... `prediction_head`) so an original state dict loads by identity
 (after prefix handling, see :mod:`hipose_bop.model.convert`). The original's `final` conv is a
 single module used by `cnn_up_stages[2]` and `cnn_up_stages[3]` (tied weights, both keys in the
-state dict); we keep that (parity, pitfall 5).
+state dict); we keep that (parity, docs/method.md §17.5).
 
 Forward contract (coordinated with the input pipeline and the loss)::
 
-    out = net(inputs)             # inputs: dict of tensors named as in the original (§6.2)
+    out = net(inputs)             # inputs: dict of tensors named as in the original (docs/method.md §6.2)
     out["logits"]       (B, 1 + d, N)   raw head output, channel 0 = mask, 1.. = code bits (MSB first)
     out["mask_logits"]  (B, N)          = logits[:, 0]
     out["code_logits"]  (B, d, N)       = logits[:, 1:]
@@ -33,6 +33,12 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from hipose_bop.model.backbone_weights import (
+    BackboneWeights,
+    backbone_choice,
+    load_trunk_weights,
+    timm_pretrained_model,
+)
 from hipose_bop.model.presets import NetworkConfig, get_preset
 from hipose_bop.model.psp import LogSoftmaxConv, PSPModule, PSPUpsample
 from hipose_bop.model.randla import (
@@ -84,34 +90,38 @@ class FusionConv(nn.Module):
 
 
 def convnext_trunk_from_timm(
-    backbone: str, weights: Path | None = None
-) -> tuple[nn.Module, list[nn.Module], list[int]]:
-    """Stem, stages 0-2 and their channel widths of a timm ConvNeXt.
+    backbone: str, weights: Path | str | None = None, allow_download: bool = False
+) -> tuple[nn.Module, list[nn.Module], list[int], BackboneWeights]:
+    """Stem, stages 0-2, their channel widths and what initialised them, of a timm ConvNeXt.
 
-    ``weights`` is a local timm weights file (state dict, ``.pth`` or ``.safetensors``) loaded with
-    ``pretrained_cfg_overlay=dict(file=...)``; nothing is downloaded (set ``HF_HUB_OFFLINE=1``).
+    ``weights`` (:mod:`hipose_bop.model.backbone_weights`): None / "none" = random init; "timm" =
+    timm's ImageNet weights, downloaded only when ``allow_download``; else a local timm or
+    torchvision weights file, checked key by key.
     """
     import timm  # local import: timm is heavy and only needed at build time
 
-    if weights is not None:
-        weights = Path(weights)
-        if not weights.is_file():
-            raise FileNotFoundError(f"backbone_weights: no such file {weights} (expected a timm .pth/.safetensors)")
-        model = timm.create_model(backbone, pretrained=True, pretrained_cfg_overlay=dict(file=str(weights)))
+    choice = backbone_choice(weights)
+    if choice == "timm":
+        model, info = timm_pretrained_model(backbone, allow_download)
     else:
         model = timm.create_model(backbone, pretrained=False)
+        info = BackboneWeights("none")
+        if choice == "file":
+            info = load_trunk_weights(model, Path(str(weights)), backbone)
     stages = [model.stages[i] for i in range(3)]
-    widths = [int(info["num_chs"]) for info in model.feature_info[:3]]
-    return model.stem, stages, widths
+    widths = [int(info_["num_chs"]) for info_ in model.feature_info[:3]]
+    return model.stem, stages, widths, info
 
 
 class HiPoseNet(nn.Module):
     """FFB6D-style RGB-D network with a HiPose head (see the module docstring for the contract)."""
 
-    def __init__(self, config: NetworkConfig) -> None:
+    def __init__(self, config: NetworkConfig, allow_download: bool = False) -> None:
         super().__init__()
         self.config = config
-        stem, stages, widths = convnext_trunk_from_timm(config.backbone, config.backbone_weights)
+        stem, stages, widths, weights_info = convnext_trunk_from_timm(config.backbone, config.backbone_weights,
+                                                                      allow_download)
+        self.backbone_weights_info = weights_info  # recorded in training checkpoints (not a module)
         bn_kw = dict(bn_eps=config.randla_bn_eps, bn_momentum=config.randla_bn_momentum)
         up_rgb = list(config.up_rgb_channels)
         d_out = list(config.rndla_d_out)
@@ -120,7 +130,7 @@ class HiPoseNet(nn.Module):
         self.up_rgb_oc = up_rgb
         self.up_rndla_oc = [self.ds_rndla_oc[-2], self.ds_rndla_oc[-3], self.ds_rndla_oc[-4], self.ds_rndla_oc[0]]
 
-        # Registration order reproduces the original state-dict key order (§6.6 key lists).
+        # Registration order reproduces the original state-dict key order (docs/method.md §6.6 key lists).
         # ---- RGB branch (ConvNeXt + PSPNet); Sequential wrappers reproduce the original key paths.
         self.cnn_pre_stages = stem
         self.rndla_pre_stages = PointConv(config.in_point_channels, 8, dim=1, **bn_kw)

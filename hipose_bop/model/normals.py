@@ -1,7 +1,7 @@
 """Surface normals from a depth crop: a vectorised numpy port of normalSpeed's estimator.
 
 The original (normalSpeed `normal.cpp`, called by HiPose/FFB6D as
-``depth_normal(uint16 depth_mm, fx', fy', 5, 2000, 20, False)``, spec hipose.md §8) loops over
+``depth_normal(uint16 depth_mm, fx', fy', 5, 2000, 20, False)``, docs/method.md §8) loops over
 pixels in C++. Here every step is the same integer arithmetic on whole arrays:
 
 1. for pixels (y, x) in [offset, H - offset - 2] x [offset, W - offset - 2] with d0 < max_depth,

@@ -1,9 +1,10 @@
-"""Typed network configuration and the named presets (`hipose.md` §6.1, §12, §14.6).
+"""Typed network configuration and the named presets (`docs/method.md` §6.1, §12, §14.6).
 
 The `convnext_base` and `convnext_large` presets rebuild the original HiPose network exactly
-(72,791,373 and 150,940,813 parameters; the checkpoint layouts of §6.6). The original's test
-configs use `convnext_base` and its train configs `convnext_large` (§12, pitfall 10); both are
-offered. `convnext_tiny` / `convnext_small` keep the original widths after the backbone, and
+(72,791,373 and 150,940,813 parameters; the checkpoint layouts of docs/method.md §6.6). The original's test
+configs and its released checkpoints use `convnext_base` (the paper's ConvNeXt-B); its train
+configs name `convnext_large` (docs/method.md §12, §17.10); both are offered (training presets `lmo` /
+`lmo_large`, ...). `convnext_tiny` / `convnext_small` keep the original widths after the backbone, and
 `demo` is a reduced network (ConvNeXt-atto, narrow decoder and point branch) that trains on two
 CPU cores in minutes.
 """
@@ -45,8 +46,9 @@ class NetworkConfig:
         name: preset name (informative only).
         backbone: timm ConvNeXt name (``convnext_base``, ``convnext_atto``, ...); the stem and
             stages 0-2 are used.
-        backbone_weights: local file with timm weights for the backbone (``.pth``/``.safetensors``),
-            loaded via ``pretrained_cfg_overlay=dict(file=...)``; None = random init (no download).
+        backbone_weights: ImageNet weights of the backbone (:mod:`hipose_bop.model.backbone_weights`):
+            a local timm- or torchvision-layout file (``.pth``/``.safetensors``, checked key by key),
+            ``"timm"`` (timm's download, only with ``allow_download``) or None = random init.
         psp_sizes: pyramid pooling sizes of the PSP module.
         psp_out_channels: PSP bottleneck width (1024 in the original).
         up_rgb_channels: widths of the three RGB decoder fusion levels (256, 64, 64); the last two
@@ -61,12 +63,12 @@ class NetworkConfig:
         n_points: sampled points per crop (2730 = 256**2 // 24).
         psp_dropout / up_dropout: Dropout2d after PSP (0.3) and after up_1/up_2 (0.15).
         randla_bn_eps / randla_bn_momentum: RandLA BatchNorm; 0.99 is *PyTorch* momentum, so running
-            statistics follow the last batch. Kept for parity (`hipose.md` §6.3, pitfall 4).
+            statistics follow the last batch. Kept for parity (`docs/method.md` §6.3, §17.4).
     """
 
     name: str = "convnext_base"
     backbone: str = "convnext_base"
-    backbone_weights: Path | None = None
+    backbone_weights: Path | str | None = None
     psp_sizes: tuple[int, ...] = (1, 2, 3, 6)
     psp_out_channels: int = 1024
     up_rgb_channels: tuple[int, int, int] = (256, 64, 64)
@@ -119,7 +121,9 @@ class NetworkConfig:
                 f"rndla_k={self.rndla_k} pixels"
             )
         if self.backbone_weights is not None:
-            object.__setattr__(self, "backbone_weights", Path(self.backbone_weights))
+            text = str(self.backbone_weights)
+            value = None if text.lower() in ("", "none") else "timm" if text.lower() == "timm" else Path(text)
+            object.__setattr__(self, "backbone_weights", value)
 
     @property
     def n_outputs(self) -> int:

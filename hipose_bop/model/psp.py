@@ -1,4 +1,4 @@
-"""PSPNet decoder pieces of the RGB branch, as in HiPose `models/cnn/pspnet.py` (`hipose.md` §6.3).
+"""PSPNet decoder pieces of the RGB branch, as in HiPose `models/cnn/pspnet.py` (`docs/method.md` §6.3).
 
 Attribute names (`stages`, `bottleneck`, `conv`) match the original so checkpoints load by identity.
 """

@@ -1,6 +1,6 @@
 """RandLA-Net point branch (FFB6D variant) and the neighbour indices it consumes, in pure torch.
 
-`hipose.md` §6.2-6.3, §9.3. Module and attribute names follow the original (`fc0` -> `conv`,
+`docs/method.md` §6.2-6.3, §9.3. Module and attribute names follow the original (`fc0` -> `conv`,
 `bn.bn`; `mlp1`, `lfa`, `att_pooling_1`, ...) so that original checkpoints load by identity.
 
 Index tensors replace the compiled nanoflann op (`DP.knn_search`): exact L2 neighbours from
@@ -174,7 +174,7 @@ class DilatedResBlock(nn.Module):
 
 
 # ----------------------------------------------------------------------------------------------
-# Index construction (the original dataset's `__getitem__`, `hipose.md` §6.2 / §9.3)
+# Index construction (the original dataset's `__getitem__`, `docs/method.md` §6.2 / §9.3)
 # ----------------------------------------------------------------------------------------------
 
 

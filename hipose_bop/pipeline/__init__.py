@@ -1,7 +1,7 @@
 """End-to-end pipeline (floor 5): predict (crop -> network -> prediction records), solve, run, demo."""
 
 from hipose_bop.pipeline.predict import ImagePredictions, load_image_predictions, load_networks, predict_split
-from hipose_bop.pipeline.run import RunConfig, RunSummary, load_run_detections, predict, run
+from hipose_bop.pipeline.run import RunConfig, RunSummary, load_run_detections, predict, run, run_label
 from hipose_bop.pipeline.solve import SolvedImage, result_csv_name, solve_images, write_results
 
 __all__ = [
@@ -16,6 +16,7 @@ __all__ = [
     "predict_split",
     "result_csv_name",
     "run",
+    "run_label",
     "solve_images",
     "write_results",
 ]

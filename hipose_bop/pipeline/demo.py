@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from hipose_bop.data import BopDataset, load_json
-from hipose_bop.data.io import atomic_write
+from hipose_bop.data.io import atomic_write, dumps_strict
 
 __all__ = ["DemoRunConfig", "run_demo", "prepare_demo_dataset", "DEMO_SOLVERS"]
 
@@ -62,7 +62,7 @@ def prepare_demo_dataset(datasets_root: Path, preset: str = "default", seed: int
     demo_config = DemoConfig.preset(preset, seed=seed)
     path = Path(datasets_root) / demo_config.name
     stamp = path / "demo_config.json"
-    wanted = json.dumps(demo_config.to_json(), sort_keys=True, default=str)
+    wanted = json.dumps(demo_config.to_json(), sort_keys=True, default=str, allow_nan=False)
     if stamp.is_file() and stamp.read_text() == wanted:
         _log(f"dataset {path} is up to date")
     else:
@@ -93,7 +93,7 @@ def _train(config: DemoRunConfig, dataset: BopDataset) -> Path:
     run_dir = Path(out_dir) / (train_config.logging.run_name or train_config.name)
     final = run_dir / "model_final.pt"
     stamp = run_dir / "demo_train_config.json"  # the config this run folder was started with
-    wanted = json.dumps(dataclasses.asdict(train_config), sort_keys=True, default=str)
+    wanted = json.dumps(dataclasses.asdict(train_config), sort_keys=True, default=str, allow_nan=False)
     if stamp.is_file() and stamp.read_text() == wanted:
         if final.is_file():
             _log(f"trained model found: {final}")
@@ -165,7 +165,7 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
     problems = {variant: [str(p) for p in validate_bop19_csv(path)] for variant, path in summary.csv_paths.items()}
     bad = {v: p for v, p in problems.items() if p}
     if bad:
-        raise ValueError(f"demo submissions failed check-submission: {json.dumps(bad, indent=1)}")
+        raise ValueError(f"demo submissions failed check-submission: {json.dumps(bad, indent=1, allow_nan=False)}")
     _log(f"{len(summary.csv_paths)} submissions pass check-submission")
     from hipose_bop.eval.literature import evaluate_literature
 
@@ -187,7 +187,7 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
         "config": {k: str(v) if isinstance(v, Path) else v for k, v in dataclasses.asdict(config).items()},
     }
     with atomic_write(config.results_dir / "summary.json") as handle:
-        json.dump(result, handle, indent=2, default=str)
+        handle.write(dumps_strict(result, where=str(config.results_dir / "summary.json"), indent=2, default=str))
     print(format_demo_summary(result, simulated["comparison"].to_markdown()))
     return result
 

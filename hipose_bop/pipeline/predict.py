@@ -5,6 +5,11 @@ neighbour indices -> network -> sigmoid -> :class:`hipose_bop.solvers.Prediction
 records go to ``<out>/predictions/<scene>_<im>.npz`` with a sidecar ``.json`` holding the image's
 detection time and the per-detection prediction times; a rerun skips images already done, so an
 interrupted run resumes where it stopped.
+
+Under ``torchrun`` the images are sharded across ranks (:mod:`hipose_bop.pipeline.shard`): each rank
+writes the files of its own images into the same folder; rank 0 resets a stale folder before the
+others start and, after the last barrier, returns every image's outputs (the other ranks return
+their own).
 """
 
 from __future__ import annotations
@@ -20,9 +25,10 @@ import numpy as np
 import torch
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write, load_json
+from hipose_bop.data.io import atomic_write, dumps_strict, load_json
 from hipose_bop.detections import Detection, DetectionSet
 from hipose_bop.model.inputs import EmptyCropError, crop_inputs_to_network_dict, frame_to_crop_inputs
+from hipose_bop.pipeline.shard import DistInfo, barrier, shard_keys
 from hipose_bop.solvers import Prediction, load_predictions, save_predictions
 from hipose_bop.train.dataset import make_point_index_builder
 from hipose_bop.train.export import TrainedNetwork, load_trained_network
@@ -117,9 +123,10 @@ def _save_image(out_dir: Path, item: ImagePredictions) -> None:
         save_predictions(npz_path, item.predictions)
     # The sidecar is written last: its presence marks the image as done.
     with atomic_write(json_path) as handle:
-        json.dump({"scene_id": item.scene_id, "im_id": item.im_id, "n_predictions": len(item.predictions),
-                   "detection_time_s": item.detection_time_s, "predict_times_s": item.predict_times_s,
-                   "skipped": item.skipped}, handle)
+        handle.write(dumps_strict({"scene_id": item.scene_id, "im_id": item.im_id,
+                                   "n_predictions": len(item.predictions), "detection_time_s": item.detection_time_s,
+                                   "predict_times_s": item.predict_times_s, "skipped": item.skipped},
+                                  where=str(json_path)))
 
 
 def load_image_predictions(out_dir: str | Path, scene_id: int, im_id: int) -> ImagePredictions | None:
@@ -158,7 +165,9 @@ def _inputs_fingerprint(dataset: BopDataset, split: str, detections: DetectionSe
         if key not in by_weights:
             by_weights[key] = _network_fingerprint(network)
         fingerprints[obj_id] = by_weights[key]
-    return {"dataset": str(Path(dataset.path).resolve()), "split": split, "seed": int(seed), "device": str(device),
+    # The device type, not its index: the ranks of a sharded run use cuda:0, cuda:1, ...
+    device_type = str(device).split(":", 1)[0]
+    return {"dataset": str(Path(dataset.path).resolve()), "split": split, "seed": int(seed), "device": device_type,
             "detections": det.hexdigest(), "networks": {str(k): v for k, v in fingerprints.items()}}
 
 
@@ -174,7 +183,7 @@ def _reset_if_stale(out_dir: Path, fingerprint: dict[str, object]) -> None:
             path.unlink()
     folder.mkdir(parents=True, exist_ok=True)
     with atomic_write(stamp) as handle:
-        json.dump(fingerprint, handle, indent=1)
+        handle.write(dumps_strict(fingerprint, where=str(stamp), indent=1))
 
 
 def predict_split(
@@ -187,20 +196,32 @@ def predict_split(
     seed: int = 0,
     device: str = "cpu",
     progress: bool = True,
+    shard: DistInfo | None = None,
 ) -> list[ImagePredictions]:
     """Predict every detection of every image (default: the images of ``detections``) whose object
     has a network; resumes from ``out_dir/predictions`` when those files were made from the same
-    weights, detections, dataset, split, seed and device (``predictions/inputs.json``), else starts
-    afresh. Returns all images' outputs, in order."""
+    weights, detections, dataset, split, seed and device type (``predictions/inputs.json``), else
+    starts afresh. Returns all images' outputs, in order; under a sharded run (``shard`` with
+    world_size > 1, its process group started) rank 0 returns all images, the others their share."""
     from tqdm import tqdm
 
+    shard = shard or DistInfo()
     out_dir = Path(out_dir)
-    _reset_if_stale(out_dir, _inputs_fingerprint(dataset, split, detections, networks, seed, device))
-    keys = sorted(set(images) if images is not None else set(detections.image_times_s) | set(detections.by_image()))
+    fingerprint = _inputs_fingerprint(dataset, split, detections, networks, seed, device)
+    if shard.is_main:
+        _reset_if_stale(out_dir, fingerprint)
+    barrier(shard)
+    if not shard.is_main and load_json(out_dir / "predictions" / "inputs.json") != fingerprint:
+        raise ValueError(f"{out_dir / 'predictions' / 'inputs.json'}: rank {shard.rank} has other inputs than "
+                         "rank 0 (all ranks need the same checkpoints, detections, dataset and seed)")
+    all_keys = sorted(set(images) if images is not None
+                      else set(detections.image_times_s) | set(detections.by_image()))
+    keys = shard_keys(all_keys, shard.rank, shard.world_size)
     builders = _builders(networks)
     by_image = detections.by_image()
     results = []
-    for scene_id, im_id in tqdm(keys, desc="predict", unit="im", disable=not progress):
+    desc = "predict" if not shard.enabled else f"predict rank {shard.rank}/{shard.world_size}"
+    for scene_id, im_id in tqdm(keys, desc=desc, unit="im", disable=not progress):
         done = load_image_predictions(out_dir, scene_id, im_id)
         if done is not None:
             results.append(done)
@@ -229,4 +250,12 @@ def predict_split(
                                 times, skipped)
         _save_image(out_dir, item)
         results.append(item)
+    barrier(shard)
+    if shard.enabled and shard.is_main:
+        results = []
+        for scene_id, im_id in all_keys:
+            item = load_image_predictions(out_dir, scene_id, im_id)
+            if item is None:
+                raise ValueError(f"{out_dir / 'predictions'}: image {scene_id}/{im_id} was not predicted by any rank")
+            results.append(item)
     return results

@@ -7,6 +7,11 @@ variants and the tables it feeds. A run's measured records are cached in
 an unchanged run is not repeated. Real BOP data is used when configured through environment
 variables (see the runs file); otherwise the network runs on real datasets are skipped and every
 table says it is in demo/simulated mode.
+
+A real run uses the detections and image set of its tables (:data:`hipose_bop.pipeline.sources.TABLE_PRESETS`:
+FCOS on all LM-O test images / the YCB-V keyframes for Tab. 1, 3, 4; BOP'23 default detections on
+the BOP'19 targets for Tab. 5) unless the run names its own; GT-oracle boxes only when a run asks
+for ``detections: gt``. :func:`check_real` is the dry run of ``reproduce-tables --check-real``.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 import time
 from collections.abc import Iterable, Sequence
@@ -23,12 +29,14 @@ from typing import Any
 import yaml
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write
+from hipose_bop.data.io import atomic_write, dumps_strict
 
-__all__ = ["load_runs", "reproduce_tables", "run_inputs_hash"]
+__all__ = ["RealRunCheck", "check_real", "format_check_real", "load_runs", "reproduce_tables", "run_inputs_hash",
+           "run_sources"]
 
 _RUN_KEYS = {"id", "kind", "dataset", "simulation", "variants", "tables", "max_instances", "depth_variants",
-             "results", "solvers"}
+             "results", "solvers", "detections", "image_set"}
+REAL_DATASETS = ("lmo", "ycbv", "tless")
 
 
 def _log(message: str) -> None:
@@ -40,7 +48,12 @@ def load_runs(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: runs file not found")
-    data = yaml.safe_load(path.read_text())
+    from hipose_bop.data.io import read_text
+
+    try:
+        data = yaml.safe_load(read_text(path, "runs file"))  # names the file on a decode error
+    except yaml.YAMLError as error:
+        raise ValueError(f"{path}: not valid YAML ({' '.join(str(error).split())})") from None
     if not isinstance(data, dict) or not isinstance(data.get("runs"), list):
         raise ValueError(f"{path}: expected a mapping with a list under 'runs'")
     seen = set()
@@ -85,9 +98,24 @@ def _dataset_files(dataset: BopDataset) -> list[Path]:
     return files
 
 
+def run_sources(run: dict[str, Any]) -> tuple[str, str]:
+    """(detections, image set) of a real network run: its own keys, else its tables' preset; a run
+    whose tables disagree must name them (ValueError)."""
+    from hipose_bop.pipeline.sources import table_preset
+
+    presets = {table_preset(t, run["dataset"]) for t in run.get("tables", [])}
+    if len(presets) > 1 and not ("detections" in run and "image_set" in run):
+        raise ValueError(f"run {run['id']}: tables {run['tables']} use different detections / image sets "
+                         f"{sorted(presets)}; split the run or name 'detections' and 'image_set'")
+    detections, image_set = next(iter(presets)) if presets else ("bop23", "bop19")
+    return str(run.get("detections", detections)), str(run.get("image_set", image_set))
+
+
 def _record(table: str, row: str, column: str, value: float | None, mode: str, data: str, run: str,
             row_label: str | None = None, column_label: str | None = None) -> dict[str, Any]:
-    return {"table": table, "row": row, "column": column, "value": None if value is None else float(value),
+    # NaN (e.g. an AUC with no error under 10 cm) is stored as "no value".
+    missing = value is None or not math.isfinite(float(value))
+    return {"table": table, "row": row, "column": column, "value": None if missing else float(value),
             "row_label": row_label, "column_label": column_label,
             "provenance": {"mode": mode, "data": data, "run": run}}
 
@@ -162,32 +190,58 @@ def _simulated_records(run: dict[str, Any], dataset: BopDataset, seed: int) -> l
 
 # ------------------------------------------------------------------ network runs
 def _network_records(run: dict[str, Any], summary: Any, dataset: BopDataset, split: str, mode: str,
-                     data: str) -> list[dict[str, Any]]:
+                     data: str, image_set: str = "bop19", tag: str = "") -> list[dict[str, Any]]:
+    """Measured cells of a network run; ``tag`` (detections label, "oracle", "optimistic") goes into
+    the row / column labels so a table says what each measured cell was made with."""
     from hipose_bop.eval.literature import evaluate_literature
 
     records: list[dict[str, Any]] = []
+    suffix = f", {tag}" if tag else ""
     for variant, csv_path in summary["csv_paths"].items():
-        add_s = evaluate_literature(csv_path, dataset.root, dataset.name, split, progress=False).add_s_recall
+        lit = evaluate_literature(csv_path, dataset.root, dataset.name, split, progress=False, image_set=image_set)
+        add_s = lit.add_s_recall
         recall = 100.0 * add_s.pooled
         for table_id in run["tables"]:
             if table_id == "tab1_ablation" and variant in ("A0", "A1", "A2", "B0", "B1", "B2", "C0"):
                 # Its own column: the simulated study measures the same rows.
                 records.append(_record(table_id, variant, f"add_s_{mode}_network", recall, mode, data, run["id"],
-                                       column_label=f"ADD(-S), {mode} network"))
+                                       column_label=f"ADD(-S), {mode} network{suffix}"))
             elif table_id == "tab3_lmo_add" and variant == "A2":
                 names = dataset.params.obj_names
                 for obj_id, value in add_s.per_object.items():
                     records.append(_record(table_id, names.get(obj_id, str(obj_id)), "hipose", 100.0 * value,
                                            mode, data, run["id"]))
+            elif table_id == "tab4_ycbv_auc" and variant == "A2":
+                label = f"HiPose (this toolkit{suffix})"
+                records.append(_record(table_id, "hipose_bop", "auc_adds", 100.0 * lit.auc_adds.pooled, mode, data,
+                                       run["id"], row_label=label))
+                records.append(_record(table_id, "hipose_bop", "auc_add", 100.0 * lit.auc_add_s.pooled, mode, data,
+                                       run["id"], row_label=label))
         if variant == "A2" and "tab5_bop" in run["tables"]:
             scores = summary["scores"].get(variant, {})
             ar = scores.get("bop19_average_recall")
+            label = f"HiPose (this toolkit{suffix})"
             records.append(_record("tab5_bop", "hipose_bop", dataset.name, None if ar is None else 100 * ar, mode, data,
-                                   run["id"], row_label="HiPose (this toolkit)", column_label=dataset.name))
+                                   run["id"], row_label=label, column_label=dataset.name))
             t = scores.get("bop19_average_time_per_image")
-            records.append(_record("tab5_bop", "hipose_bop", "time_s", t, mode, data, run["id"],
-                                   row_label="HiPose (this toolkit)"))
+            records.append(_record("tab5_bop", "hipose_bop", "time_s", t, mode, data, run["id"], row_label=label))
     return records
+
+
+def _real_env(name: str, env: dict[str, str] | None = None) -> dict[str, str | None]:
+    env = dict(os.environ) if env is None else env
+    root = env.get("HIPOSE_BOP_DATASETS")
+    return {"root": root, "checkpoints": env.get(f"HIPOSE_BOP_CHECKPOINTS_{name.upper()}"),
+            "detections": env.get(f"HIPOSE_BOP_DETECTIONS_{name.upper()}"),
+            "detections_dir": env.get("HIPOSE_BOP_DETECTIONS_DIR")}
+
+
+def _tag(metadata: dict[str, Any]) -> str:
+    det = metadata.get("detections", {})
+    tag = "oracle boxes" if det.get("kind") == "oracle" else f"{det.get('label')} detections"
+    if "best_on_test_original" in set(metadata.get("selection", {}).values()):
+        tag += ", best-on-test checkpoint: optimistic"
+    return tag
 
 
 def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, reports_dir: Path, seed: int,
@@ -207,28 +261,37 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
         summary = {"csv_paths": demo_summary["csv_paths"], "scores": demo_summary["bop_scores"],
                    "checkpoint": demo_summary["checkpoint"]}
         dataset = BopDataset(datasets_root, "demo")
-        data = f"demo dataset ({dataset.path}), demo network {summary['checkpoint']}"
+        data = (f"demo dataset ({dataset.path}), demo network {summary['checkpoint']}; ORACLE boxes: detections "
+                f"GT-oracle boxes with 10 % jitter ({demo_summary.get('detections')}), image set bop19")
         files = [summary_path, *(Path(p) for p in summary["csv_paths"].values())]
-        return _network_records(run, summary, dataset, dataset.params.test_split, "demo", data), files, "demo"
-    real_root = os.environ.get("HIPOSE_BOP_DATASETS")
-    checkpoints = os.environ.get(f"HIPOSE_BOP_CHECKPOINTS_{name.upper()}")
+        return (_network_records(run, summary, dataset, dataset.params.test_split, "demo", data, tag="oracle boxes"),
+                files, "demo")
+    real = _real_env(name)
+    real_root, checkpoints = real["root"], real["checkpoints"]
     if not real_root or not checkpoints:
         _log(f"run {run['id']}: skipped (set HIPOSE_BOP_DATASETS and HIPOSE_BOP_CHECKPOINTS_{name.upper()} "
-             f"to measure it on real {name} data)")
+             f"to measure it on real {name} data; `reproduce-tables --check-real` lists what it needs)")
         return None
-    from hipose_bop.pipeline.run import RunConfig
+    from hipose_bop.pipeline.run import RunConfig, run_label
     from hipose_bop.pipeline.run import run as run_pipeline
 
-    detections = os.environ.get(f"HIPOSE_BOP_DETECTIONS_{name.upper()}", "gt")
-    out_dir = results_dir / "real" / name
+    detections, image_set = run_sources(run)
+    detections = real["detections"] or detections
+    out_dir = results_dir / "real" / run["id"]
     config = RunConfig(dataset_root=Path(real_root), dataset=name, checkpoints=Path(checkpoints), out_dir=out_dir,
-                       detections=detections, solvers=tuple(run.get("solvers", ["A2"])), seed=seed)
+                       detections=detections,
+                       detections_dir=Path(real["detections_dir"]) if real["detections_dir"] else None,
+                       image_set=image_set, solvers=tuple(run.get("solvers", ["A2"])), seed=seed)
     summary = run_pipeline(config)
     dataset = BopDataset(Path(real_root), name)
     summary_dict = {"csv_paths": {k: str(v) for k, v in summary.csv_paths.items()}, "scores": summary.scores}
-    data = f"real {name} at {dataset.path}, checkpoints {checkpoints}, detections {detections}"
+    data = f"real {name} at {dataset.path}, checkpoints {checkpoints}; {run_label(summary.metadata)}"
     files = [Path(checkpoints)] if Path(checkpoints).is_file() else sorted(Path(checkpoints).rglob("*.pt"))
-    return _network_records(run, summary_dict, dataset, dataset.params.test_split, "real", data), files, "real"
+    if summary.metadata["detections"].get("path"):
+        files.append(Path(summary.metadata["detections"]["path"]))
+    records = _network_records(run, summary_dict, dataset, dataset.params.test_split, "real", data,
+                               image_set=image_set, tag=_tag(summary.metadata))
+    return records, files, "real"
 
 
 def _demo_dataset(datasets_root: Path, preset: str, seed: int) -> BopDataset:
@@ -279,10 +342,135 @@ def reproduce_tables(
             inputs = run_inputs_hash(run, files)
         measured_dir.mkdir(parents=True, exist_ok=True)
         with atomic_write(out_path) as handle:
-            json.dump({"records": records}, handle, indent=1, sort_keys=True)
+            handle.write(dumps_strict({"records": records}, where=str(out_path), indent=1, sort_keys=True))
         with atomic_write(stamp) as handle:
             handle.write(inputs)
         _log(f"run {run['id']}: {len(records)} measured cells in {time.perf_counter() - start:.1f} s")
     result = build_tables(results_dir, Path(baselines_dir), reports_dir)
     _log(f"tables written to {reports_dir} (modes: {result.modes})")
     return result
+
+
+# ------------------------------------------------------------------ dry run (--check-real)
+@dataclasses.dataclass
+class RealRunCheck:
+    """What one real run would use (``None`` = not configured) and what is missing."""
+
+    run_id: str
+    dataset: str
+    tables: list[str]
+    dataset_path: str | None
+    checkpoints: dict[str, str]
+    detections: str
+    detections_file: str | None
+    image_set: str
+    image_set_file: str | None
+    backbone_weights: dict[str, str]
+    selection: dict[str, str]
+    missing: list[str]
+
+    @property
+    def ready(self) -> bool:
+        return not self.missing
+
+
+def _checkpoint_facts(path: Path) -> tuple[str, str, str]:
+    """(sha256, backbone weights, selection) of one checkpoint; reads its meta through a memory map."""
+    import torch
+
+    from hipose_bop.pipeline.run import _sha256
+
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
+        meta = data.get("meta", {}) if isinstance(data, dict) else {}
+    except Exception as error:  # noqa: BLE001 - a dry run reports, it does not stop
+        return _sha256(path), f"unreadable checkpoint ({type(error).__name__})", "?"
+    weights = meta.get("backbone_weights") or {}
+    if weights:
+        text = str(weights.get("choice")) + (f" sha256:{weights['sha256']}" if weights.get("sha256") else "")
+    else:
+        text = str(meta.get("config", {}).get("model", {}).get("backbone_weights") or "none") + " (not recorded)"
+    return _sha256(path), text, str(meta.get("selection", "last"))
+
+
+def check_real(runs_file: str | Path, env: dict[str, str] | None = None) -> list[RealRunCheck]:
+    """For each real network run of the runs file: what it would use and what is missing. Reads
+    only file metadata and checkpoint headers (and hashes the checkpoint files); runs nothing."""
+    from hipose_bop.pipeline.sources import default_detections_dir, resolve_detections
+
+    spec = load_runs(runs_file)
+    checks = []
+    for run in spec["runs"]:
+        if run["kind"] != "network" or run.get("dataset") not in REAL_DATASETS:
+            continue
+        name = run["dataset"]
+        real = _real_env(name, env)
+        detections, image_set = run_sources(run)
+        detections = real["detections"] or detections
+        missing: list[str] = []
+        root = Path(real["root"]) if real["root"] else None
+        dataset_path = None
+        if root is None:
+            missing.append("HIPOSE_BOP_DATASETS (a BOP datasets root) is not set")
+        else:
+            dataset_path = root / name
+            if not dataset_path.is_dir():
+                missing.append(f"dataset folder {dataset_path}")
+        checkpoints: dict[str, str] = {}
+        backbone: dict[str, str] = {}
+        selection: dict[str, str] = {}
+        if not real["checkpoints"]:
+            missing.append(f"HIPOSE_BOP_CHECKPOINTS_{name.upper()} (a model_final.pt or a folder of them) is not set")
+        else:
+            ckpt = Path(real["checkpoints"])
+            files = [ckpt] if ckpt.is_file() else sorted(ckpt.rglob("model_final.pt")) if ckpt.is_dir() else []
+            if not files:
+                missing.append(f"checkpoints: no model_final.pt at {ckpt}")
+            for file in files:
+                sha, weights, select = _checkpoint_facts(file)
+                checkpoints[str(file)], backbone[str(file)], selection[str(file)] = sha, weights, select
+                if weights.startswith("none"):
+                    missing.append(f"{file}: trained without ImageNet backbone weights (not comparable with the paper)")
+        det_dir = Path(real["detections_dir"]) if real["detections_dir"] else (
+            default_detections_dir(root) if root is not None else Path("<HIPOSE_BOP_DATASETS>/detection_results"))
+        resolved = resolve_detections(name, detections, det_dir, check=False, digest=False)
+        det_file = None if resolved.path is None else str(resolved.path)
+        if resolved.path is not None and not resolved.path.is_file():
+            missing.append(f"detections file {resolved.path} (from the HiPose release's hipose/detection_results/)")
+        image_file = None
+        if image_set not in ("bop19", "test_all"):
+            image_file = str((dataset_path or Path(f"<HIPOSE_BOP_DATASETS>/{name}")) / "keyframe.txt"
+                             if image_set == "keyframe" else Path(image_set))
+            if not Path(image_file).is_file():
+                missing.append(f"keyframe file {image_file} (PoseCNN keyframe.txt, one <scene>/<im> per line)")
+        elif image_set == "bop19" and dataset_path is not None:
+            if not (dataset_path / "test_targets_bop19.json").is_file():
+                missing.append(f"{dataset_path / 'test_targets_bop19.json'}")
+        checks.append(RealRunCheck(run["id"], name, list(run.get("tables", [])),
+                                   None if dataset_path is None else str(dataset_path), checkpoints,
+                                   f"{detections} ({resolved.description})", det_file, image_set, image_file,
+                                   backbone, selection, missing))
+    return checks
+
+
+def format_check_real(checks: Sequence[RealRunCheck]) -> str:
+    """The text ``reproduce-tables --check-real`` prints."""
+    lines = []
+    for c in checks:
+        lines.append(f"{c.run_id} ({c.dataset}; tables {', '.join(c.tables)}): "
+                     + ("ready" if c.ready else f"NOT READY, {len(c.missing)} missing"))
+        lines.append(f"  dataset:          {c.dataset_path or '-'}")
+        if c.checkpoints:
+            for path, sha in c.checkpoints.items():
+                lines.append(f"  checkpoint:       {path} sha256:{sha[:16]}  selection: {c.selection[path]}")
+                lines.append(f"  backbone weights: {c.backbone_weights[path]}")
+        else:
+            lines.append("  checkpoint:       -")
+            lines.append("  backbone weights: - (recorded in the checkpoints)")
+        lines.append(f"  detections:       {c.detections}")
+        lines.append(f"    file:           {c.detections_file or '-'}")
+        lines.append(f"  image set:        {c.image_set}" + (f" ({c.image_set_file})" if c.image_set_file else ""))
+        lines += [f"  missing: {m}" for m in c.missing]
+    ready = sum(c.ready for c in checks)
+    lines.append(f"{ready} of {len(checks)} real runs ready")
+    return "\n".join(lines)

@@ -2,7 +2,7 @@
 
 The ``time`` column is, per image, the detector's time for the image plus the prediction and
 solver time of every estimate of the image, so it is identical for all estimates of an image as
-BOP requires (the original writes seconds per detection, which breaks that rule, hipose.md §10.2).
+BOP requires (the original writes seconds per detection, which breaks that rule, docs/method.md §10.2).
 """
 
 from __future__ import annotations

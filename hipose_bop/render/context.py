@@ -16,10 +16,10 @@ from typing import Any
 
 import numpy as np
 
-# pyrender/mesh.py uses np.infty, removed in NumPy 2 (environment.md §5.3); the shim must precede the import.
+# pyrender/mesh.py uses np.infty, removed in NumPy 2 (docs/install.md §5.3); the shim must precede the import.
 if not hasattr(np, "infty"):
     setattr(np, "infty", np.inf)  # noqa: B010  (attribute name spelled out for grep)
-# Without it PyOpenGL/pyrender try X11 via pyglet and fail on a headless machine (environment.md §5.1).
+# Without it PyOpenGL/pyrender try X11 via pyglet and fail on a headless machine (docs/install.md §5.1).
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 __all__ = ["GLContext", "get_shared_context", "close_shared_context"]

@@ -3,7 +3,7 @@
 The clip matrix maps OpenCV camera coordinates (X right, Y down, Z forward, mm) straight to clip space
 with ``w = Z``, so that window coordinates equal OpenCV pixel coordinates (u, v) and image row 0 is GL
 window row 0 (no flips). OpenGL covers a pixel iff its centre (i + 0.5, j + 0.5) lies inside the
-triangle, which is exactly the BOP convention (bop_protocol.md §5.2).
+triangle, which is exactly the BOP convention (docs/bop_rules.md §5.2).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ and 30k prism, one core; benchmarks/bench_render.py), against 12-15 ms through l
 vectorised NumPy transform/projection of the vertices, then one Numba loop over the faces that rejects
 sub-pixel triangles by their bounding box and tests the few remaining pixel centres exactly (float64).
 
-Conventions (identical to :class:`hipose_bop.render.Renderer`, bop_protocol.md §5.2):
+Conventions (identical to :class:`hipose_bop.render.Renderer`, docs/bop_rules.md §5.2):
 
 - OpenCV camera, model -> camera pose ``x_c = R x_m + t_mm``, K (3, 3) with optional skew, points in mm.
 - Pixel (i = column, j = row) is covered iff the OpenCV point (u, v) = (i + 0.5, j + 0.5) lies inside a
@@ -152,9 +152,9 @@ def _kernel() -> Callable[..., NDArray[np.float32]]:
     zero (on the plane's horizon), which must give inf/nan, then be discarded, not raise."""
     global _KERNEL
     if _KERNEL is None:
-        import numba
+        from hipose_bop._numba_cache import njit  # numba.njit, with a user cache when the package is read-only
 
-        _KERNEL = numba.njit(cache=True, nogil=True, error_model="numpy")(_rasterize_py)
+        _KERNEL = njit(cache=True, nogil=True, error_model="numpy")(_rasterize_py)
     return _KERNEL
 
 
@@ -168,16 +168,23 @@ class CpuDepthRenderer:
     (optional, anything with ``render_depth``, holding the same object ids) renders the poses this
     rasteriser refuses (an object reaching the camera plane); without it those raise
     :class:`NearPlaneError`. Each render runs on one core; threads may render concurrently (no shared
-    buffers; the kernel releases the GIL).
+    buffers; the kernel releases the GIL). ``subpixel_bits`` (optional): snap the projected vertices to
+    1/2^bits px before rasterising, as GL rasterisers do (8 bits: Mesa llvmpipe and D3D-class GPUs), so
+    that silhouettes equal GL's also for pixel centres within 1/512 px of an edge (the BOP toolkit's
+    vispy renderer); None (default) keeps the exact geometry of the reference ray caster.
     """
 
-    def __init__(self, width: int, height: int, fallback: _DepthRenderer | None = None) -> None:
+    def __init__(self, width: int, height: int, fallback: _DepthRenderer | None = None,
+                 subpixel_bits: int | None = None) -> None:
         if int(width) != width or int(height) != height or width <= 0 or height <= 0:
             raise ValueError(f"CpuDepthRenderer: width and height must be positive integers; got {width}x{height}")
         if fallback is not None and not callable(getattr(fallback, "render_depth", None)):
             raise ValueError("CpuDepthRenderer: fallback must have a render_depth(obj_id, R, t_mm, K, im_size) method")
+        if subpixel_bits is not None and not (isinstance(subpixel_bits, int) and 0 <= subpixel_bits <= 16):
+            raise ValueError(f"CpuDepthRenderer: subpixel_bits must be None or an int in 0..16; got {subpixel_bits!r}")
         self.width, self.height = int(width), int(height)
         self.fallback = fallback
+        self.subpixel_bits = subpixel_bits
         self._objects: dict[int, _CpuObject] = {}
 
     # ------------------------------------------------------------------ meshes
@@ -270,6 +277,9 @@ class CpuDepthRenderer:
         fx, s, cx, fy, cy = K[0, 0], K[0, 1], K[0, 2], K[1, 1], K[1, 2]
         u = (fx * x + s * y) / z + cx
         v = (fy * y) / z + cy
+        if self.subpixel_bits is not None:  # GL's fixed-point vertex snap; edge tests stay exact on the grid
+            scale = float(1 << self.subpixel_bits)
+            u, v = np.round(u * scale) / scale, np.round(v * scale) / scale
         # Window of pixels whose centres can be covered: [ceil(min u - 0.5), floor(max u - 0.5)], clipped.
         x0 = int(max(np.ceil(u.min() - 0.5), 0.0))
         x1 = int(min(np.floor(u.max() - 0.5), width - 1.0))

@@ -13,7 +13,7 @@ through PyOpenGL into our own *single-sample* framebuffer:
   near plane; else classic, between near/far planes fitted to the objects' bbox corners (as
   bop_toolkit's vispy renderer does). The near plane is always fitted to the bbox corners.
 - The clip matrix maps OpenCV pixels straight to window coordinates, so pixel (i, j) is covered iff
-  (i + 0.5, j + 0.5) is inside a projected triangle: the BOP convention (bop_protocol.md §5.2).
+  (i + 0.5, j + 0.5) is inside a projected triangle: the BOP convention (docs/bop_rules.md §5.2).
 - Culling and blending are off; there is no gamma and no MSAA, so face ids and instances are exact.
 
 Units: vertices in mm, poses map model -> camera (``x_c = R x_m + t_mm``, OpenCV camera), depth in mm

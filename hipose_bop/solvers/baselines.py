@@ -1,4 +1,4 @@
-"""Baseline solvers (paper Tab. 1 A0/A1, hipose.md §5) and the optional ICP post-step.
+"""Baseline solvers (paper Tab. 1 A0/A1, docs/method.md §5) and the optional ICP post-step.
 
 All of them map the 16-bit code points (model frame, mm) of the foreground points onto the
 observed points (camera frame, mm) and return a ``SolverResult``; failures are explicit.

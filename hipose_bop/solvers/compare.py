@@ -14,7 +14,7 @@ import csv
 import io
 import time
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +37,7 @@ from hipose_bop.solvers.variants import SolverObject, expand_variant_names, get_
 
 __all__ = [
     "ComparisonRow",
+    "InstanceOutcomes",
     "PrecisionRow",
     "SolverComparison",
     "add_error_mm",
@@ -83,9 +84,26 @@ class PrecisionRow:
 
 
 @dataclass(frozen=True)
+class InstanceOutcomes:
+    """One variant's per-instance outcomes, in prediction order (for bootstrap intervals).
+
+    hit (n,) bool ADD(-S) < 0.1 d; rot_err_deg, trans_err_mm (n,) (inf for a failed solve);
+    time_ms (n,); precision_fit (n, L) per-level precision of a hierarchical variant (NaN rows for
+    failed solves; L = 0 for the other solvers).
+    """
+
+    hit: NDArray[np.bool_]
+    rot_err_deg: NDArray[np.float64]
+    trans_err_mm: NDArray[np.float64]
+    time_ms: NDArray[np.float64]
+    precision_fit: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
 class SolverComparison:
     rows: list[ComparisonRow]
     precision: list[PrecisionRow]
+    instances: dict[str, InstanceOutcomes] = field(default_factory=dict)
 
     def to_markdown(self) -> str:
         """Both tables as Markdown."""
@@ -171,8 +189,11 @@ def compare_solvers(
     point_models = {obj_id: metrics.as_point_model(obj.model_points_mm) for obj_id, obj in objects.items()
                     if obj.model_points_mm is not None and obj_id in {p.obj_id for p in predictions}}
     rows, precision_rows = [], []
+    instances: dict[str, InstanceOutcomes] = {}
     for variant in tqdm(parsed, desc="solver variants", disable=not progress):
         ok_count, hits, rot, trans, times, level_prec, final_prec = 0, 0, [], [], [], [], []
+        hit_list: list[bool] = []
+        prec_by_instance: list[NDArray[np.float64] | None] = []
         for p in predictions:
             obj = objects[p.obj_id]
             start = time.perf_counter()  # timed here so failures and every solver are timed alike
@@ -181,17 +202,23 @@ def compare_solvers(
             if not result.success:
                 rot.append(np.inf)
                 trans.append(np.inf)
+                hit_list.append(False)
+                prec_by_instance.append(None)
                 continue
             ok_count += 1
             error_fn = adi_error_mm if obj.symmetric else add_error_mm
             err = error_fn(result.R, result.t_mm, p.R_gt, p.t_gt_mm, point_models[p.obj_id])
             hits += err < 0.1 * obj.diameter_mm
+            hit_list.append(bool(err < 0.1 * obj.diameter_mm))
+            prec_by_instance.append(None)
             rot.append(float(rotation_angle_deg(result.R, _nearest_rotation(p.R_gt))))
             trans.append(float(np.linalg.norm(result.t_mm - p.t_gt_mm)))
             if result.levels is not None and len(result.levels.precision_fit):
                 level_prec.append(result.levels.precision_fit)
                 final_prec.append(float(result.diagnostics["precision_final"]))
+                prec_by_instance[-1] = np.asarray(result.levels.precision_fit, dtype=np.float64)
         n = len(predictions)
+        instances[variant.name] = _instance_outcomes(hit_list, rot, trans, times, prec_by_instance)
         rows.append(
             ComparisonRow(
                 variant=variant.name,
@@ -213,7 +240,21 @@ def compare_solvers(
                     final=float(np.mean(final_prec)),
                 )
             )
-    return SolverComparison(rows=rows, precision=precision_rows)
+    return SolverComparison(rows=rows, precision=precision_rows, instances=instances)
+
+
+def _instance_outcomes(
+    hit: list[bool], rot: list[float], trans: list[float], times: list[float],
+    precision: list[NDArray[np.float64] | None],
+) -> InstanceOutcomes:
+    # Hierarchical levels all have the same length for one variant; a failed solve gets a NaN row.
+    width = max((len(p) for p in precision if p is not None), default=0)
+    table = np.full((len(precision), width), np.nan)
+    for i, row in enumerate(precision):
+        if row is not None:
+            table[i, : len(row)] = row
+    return InstanceOutcomes(np.asarray(hit, dtype=bool), np.asarray(rot, dtype=np.float64),
+                            np.asarray(trans, dtype=np.float64), np.asarray(times, dtype=np.float64), table)
 
 
 def write_comparison(comparison: SolverComparison, out_dir: str, stem: str = "compare_solvers") -> list[str]:

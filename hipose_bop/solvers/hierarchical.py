@@ -1,8 +1,8 @@
-"""HiPose hierarchical correspondence pruning (paper §3.2-3.4; original code: hipose.md §4.3).
+"""HiPose hierarchical correspondence pruning (paper §3.2-3.4; original code: docs/method.md §4.3).
 
 One vectorised implementation serves the exact reference (``solve_reference``, the configuration
 ``HierarchicalConfig()`` with ``cumulative=False``) and every ablation variant. Parity notes, all
-deliberate (hipose.md §4.5 / §17.6):
+deliberate (docs/method.md §4.5 / §17.6):
 
 * each level's percentile split runs over **all** foreground points and the next level's Kabsch uses
   only that level's keep (non-cumulative); the pruning accumulates only in the final intersection;
@@ -153,7 +153,7 @@ def hard_codes_from_probs(code_prob: NDArray[np.floating], bit_threshold: float 
 
 def trust_depth_from_probs(code_prob: NDArray[np.floating], initial_bit: int, trust_band: float) -> NDArray[np.int64]:
     """Trust depth k_p (N,) in [n, 15]: the last index of the first confident run from bit n
-    (k_p = n when bit n itself is uncertain; bits < n are never checked; hipose.md §4.3)."""
+    (k_p = n when bit n itself is uncertain; bits < n are never checked; docs/method.md §4.3)."""
     n = initial_bit
     tail = code_prob[:, n:]
     # Comparisons against Python floats run in the array's dtype (float32 stays float32), as in the original.
@@ -401,7 +401,7 @@ def solve_reference(
     trust_band: float = 0.02,
     tables: RegionTables | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], bool]:
-    """The original HiPose solver (``..._hierarchy_v7``, hipose.md §4.3), exactly.
+    """The original HiPose solver (``..._hierarchy_v7``, docs/method.md §4.3), exactly.
 
     Args:
         xyz_m: (N, 3) observed points in metres; mask_prob: (N,); code_prob: (N, 16), bit 0 = MSB.

@@ -21,6 +21,29 @@ Error model (every draw comes from one ``numpy.random.Generator`` seeded by the 
    matches the GT code and u ~ Beta(``flipped_conf_ab``) for a flipped bit; gross outliers and false
    positives are confidently wrong (correct-bit distribution). p = c for a predicted 1, 1 - c for a 0.
 
+Measured error model (all fields below default to None / 0, so the presets above are unchanged; it is
+what ``hipose_bop.solvers.error_stats.fit_simulation_config`` fills from a network's outputs):
+
+5'. Codes: instead of independent logistic flips, bit j is the *first* wrong bit of a point with
+   probability ``bit_hazard[j]`` given bits < j are right; once a bit is wrong, each later bit k is
+   wrong with probability ``after_flip_rate[k]`` (a wrong region's sub-codes are unrelated to the GT
+   ones). With ``coherence_mm`` > 0 the first-error level is drawn through a smooth Gaussian field on
+   the model surface (random Fourier features, squared-exponential correlation of length
+   ``coherence_mm``), so wrong codes cluster as a network's do; with ``after_coherent`` the bits
+   after the first error come from smooth fields too (one per bit, same length), so neighbouring
+   wrong points share the same wrong sub-code, as a network's do. With ``bit_bias`` each instance
+   draws b_j = +-bit_bias[j] (random sign) and bit j's hazard becomes h_j (1 + b_j) where the GT
+   bit is 0 and h_j (1 - b_j) where it is 1: the instance leans to one value of the bit, so its wrong
+   codes pile up on one side (a systematic offset, as an under-trained network's).
+6'. Bit confidences from per-bit histograms (``conf_bin_edges``, ``correct_conf_hist``,
+   ``wrong_conf_hist``; uniform inside a bin) instead of the two Beta laws.
+4'. Mask errors by the lateral distance to the object boundary (``boundary_distance_mm``):
+   ``mask_fn_by_boundary`` / ``mask_fp_by_boundary`` per bin of ``boundary_edges_mm`` (instead of
+   ``mask_fn_rate`` / ``mask_fp_rate``). With
+   ``instance_mask_recall_ab`` each instance first draws its mask recall r ~ Beta(a, b) and its FN
+   rates are rescaled to a mean of 1 - r (a network misses some objects' masks almost entirely).
+``error_scale`` also multiplies ``bit_hazard`` and ``mask_fp_by_boundary``.
+
 Preset ``paper_lmo`` is calibrated (``calibrate_error_scale``) so that on the real LM-O can frame
 (tests/data/lmo_real_frame, scene 2 image 3) 66.1 % of the foreground correspondences with a defined
 code lie within 10 mm of GT before pruning: the paper's Tab. 2 first-iteration precision.
@@ -48,6 +71,10 @@ __all__ = [
     "simulate_prediction",
     "input_precision",
     "calibrate_error_scale",
+    "boundary_distance_mm",
+    "config_to_dict",
+    "config_from_dict",
+    "first_error_cdf",
     "depth_to_box_points",
     "points_to_object_mask",
     "model_to_box_xywh",
@@ -76,6 +103,19 @@ class SimulationConfig:
     patch_size_mm: float = 20.0
     patch_shift_mm: float = 25.0
     error_scale: float = 1.0
+    # Measured error model (5', 6', 4' of the module docstring); None keeps the parametric one.
+    bit_hazard: tuple[float, ...] | None = None
+    after_flip_rate: tuple[float, ...] | None = None
+    coherence_mm: float = 0.0
+    after_coherent: bool = False
+    bit_bias: tuple[float, ...] | None = None
+    conf_bin_edges: tuple[float, ...] | None = None
+    correct_conf_hist: tuple[tuple[float, ...], ...] | None = None
+    wrong_conf_hist: tuple[tuple[float, ...], ...] | None = None
+    boundary_edges_mm: tuple[float, ...] | None = None
+    mask_fn_by_boundary: tuple[float, ...] | None = None
+    mask_fp_by_boundary: tuple[float, ...] | None = None
+    instance_mask_recall_ab: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         rates = ("dropout_rate", "mask_fn_rate", "mask_fp_rate", "flip_max", "gross_outlier_rate", "patch_error_rate")
@@ -85,12 +125,73 @@ class SimulationConfig:
                 raise ValueError(f"SimulationConfig.{name} must be in [0, 1]; got {value}")
         if self.n_points < 1 or self.depth_noise_mm < 0 or self.flip_scale <= 0 or self.error_scale < 0:
             raise ValueError("SimulationConfig: n_points >= 1, depth_noise_mm >= 0, flip_scale > 0, error_scale >= 0")
+        _check_measured_fields(self)
 
     def flip_probability(self) -> NDArray[np.float64]:
         """(16,) per-bit flip probability after ``error_scale``."""
         j = np.arange(N_BITS)
         p = self.flip_max / (1.0 + np.exp(-(j - self.flip_mid) / self.flip_scale))
         return np.clip(p * self.error_scale, 0.0, 1.0)
+
+
+def _check_measured_fields(config: SimulationConfig) -> None:
+    """Shapes and ranges of the measured error model's fields (one-line ValueErrors)."""
+    if (config.bit_hazard is None) != (config.after_flip_rate is None):
+        raise ValueError("SimulationConfig: give both bit_hazard and after_flip_rate or neither")
+    if config.bit_bias is not None and config.bit_hazard is None:
+        raise ValueError("SimulationConfig.bit_bias needs bit_hazard")
+    for name in ("bit_hazard", "after_flip_rate", "bit_bias"):
+        value = getattr(config, name)
+        if value is not None and (len(value) != N_BITS or not all(0.0 <= v <= 1.0 for v in value)):
+            raise ValueError(f"SimulationConfig.{name} must be {N_BITS} rates in [0, 1]")
+    if config.coherence_mm < 0:
+        raise ValueError(f"SimulationConfig.coherence_mm must be >= 0; got {config.coherence_mm}")
+    hists = (config.conf_bin_edges, config.correct_conf_hist, config.wrong_conf_hist)
+    if any(h is not None for h in hists):
+        if any(h is None for h in hists):
+            raise ValueError("SimulationConfig: give conf_bin_edges, correct_conf_hist and wrong_conf_hist together")
+        edges = np.asarray(config.conf_bin_edges, dtype=np.float64)
+        if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0) or edges[0] < 0.5 or edges[-1] > 1.0:
+            raise ValueError("SimulationConfig.conf_bin_edges must increase inside [0.5, 1]")
+        for name in ("correct_conf_hist", "wrong_conf_hist"):
+            h = np.asarray(getattr(config, name), dtype=np.float64)
+            if h.shape != (N_BITS, edges.size - 1) or np.any(h < 0) or np.any(h.sum(axis=1) <= 0):
+                raise ValueError(f"SimulationConfig.{name} must be ({N_BITS}, {edges.size - 1}) non-negative weights")
+    masks = (config.boundary_edges_mm, config.mask_fn_by_boundary, config.mask_fp_by_boundary)
+    if any(m is not None for m in masks):
+        if any(m is None for m in masks):
+            raise ValueError("SimulationConfig: give boundary_edges_mm, mask_fn_by_boundary and mask_fp_by_boundary "
+                             "together")
+        edges = np.asarray(config.boundary_edges_mm, dtype=np.float64)
+        if edges.ndim != 1 or edges.size < 2 or np.any(np.diff(edges) <= 0) or edges[0] != 0.0:
+            raise ValueError("SimulationConfig.boundary_edges_mm must increase from 0")
+        for name in ("mask_fn_by_boundary", "mask_fp_by_boundary"):
+            rates = np.asarray(getattr(config, name), dtype=np.float64)
+            if rates.shape != (edges.size - 1,) or np.any(rates < 0) or np.any(rates > 1):
+                raise ValueError(f"SimulationConfig.{name} must be {edges.size - 1} rates in [0, 1]")
+    ab = config.instance_mask_recall_ab
+    if ab is not None and (len(ab) != 2 or min(ab) <= 0):
+        raise ValueError(f"SimulationConfig.instance_mask_recall_ab must be two positive Beta parameters; got {ab}")
+
+
+def config_to_dict(config: SimulationConfig) -> dict[str, object]:
+    """Dict of a config's fields, ready for ``json.dump`` (which writes the tuples as lists)."""
+    from dataclasses import asdict
+
+    return asdict(config)
+
+
+def config_from_dict(data: dict[str, object]) -> SimulationConfig:
+    """Inverse of ``config_to_dict``; unknown keys raise a one-line ValueError."""
+    fields = SimulationConfig.__dataclass_fields__
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ValueError(f"simulation config: unknown field(s) {unknown}")
+
+    def as_tuple(value: object) -> object:
+        return tuple(as_tuple(v) for v in value) if isinstance(value, list | tuple) else value
+
+    return SimulationConfig(**{k: as_tuple(v) for k, v in data.items()})
 
 
 # ``paper_lmo``: error_scale found by calibrate_error_scale on the real LM-O can frame (seeds 0-7,
@@ -115,10 +216,34 @@ PRESETS: dict[str, SimulationConfig] = {
 }
 
 
+def _fitted_preset_files() -> dict[str, object]:
+    """Fitted presets shipped as ``hipose_bop/assets/sim_<name>.json`` (e.g. ``demo_network``)."""
+    from pathlib import Path
+
+    assets = Path(__file__).resolve().parents[1] / "assets"
+    return {f.stem[4:]: f for f in sorted(assets.glob("sim_*.json"))}
+
+
 def get_preset(name: str) -> SimulationConfig:
-    """A shipped preset by name: clean, mild, paper_lmo, heavy."""
+    """A preset by name: clean, mild, paper_lmo, heavy, a fitted one shipped as
+    ``hipose_bop/assets/sim_<name>.json``, or a ``.json`` file written from ``config_to_dict``
+    (e.g. the simulator fitted by ``hipose-bop solver-study --fit-predictions``)."""
+    fitted = _fitted_preset_files()
+    if name.endswith(".json") or (name not in PRESETS and name in fitted):
+        import json
+        from pathlib import Path
+
+        path = Path(name) if name.endswith(".json") else fitted[name]
+        if not path.is_file():  # type: ignore[union-attr]
+            raise ValueError(f"{path}: simulation config file not found")
+        try:
+            data = json.loads(path.read_text())  # type: ignore[union-attr]
+            return config_from_dict(data.get("config", data))
+        except (json.JSONDecodeError, TypeError, AttributeError, ValueError) as error:
+            raise ValueError(f"{path}: not a simulation config ({error})") from None
     if name not in PRESETS:
-        raise ValueError(f"unknown simulation preset {name!r}; expected one of {sorted(PRESETS)}")
+        raise ValueError(f"unknown simulation preset {name!r}; expected one of {sorted(PRESETS) + sorted(fitted)} "
+                         "or a .json file")
     return PRESETS[name]
 
 
@@ -237,9 +362,12 @@ def simulate_prediction(
     ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
     noisy = pts + ray * rng.normal(0.0, config.depth_noise_mm, size=(n, 1)) if config.depth_noise_mm > 0 else pts
 
-    fg_pred = np.where(
-        on_obj, rng.random(n) >= config.mask_fn_rate, rng.random(n) < min(config.mask_fp_rate * scale, 1.0)
-    )
+    if config.mask_fn_by_boundary is None:
+        fg_pred = np.where(
+            on_obj, rng.random(n) >= config.mask_fn_rate, rng.random(n) < min(config.mask_fp_rate * scale, 1.0)
+        )
+    else:
+        fg_pred = _boundary_mask(rng, config, pts, on_obj)
     u = rng.beta(config.mask_conf_ab[0], config.mask_conf_ab[1], size=n)
     mask_prob = np.where(fg_pred, 0.5 + 0.5 * u, 0.5 - 0.5 * u)
     mask_prob = np.clip(mask_prob, 1e-6, 1.0 - 1e-6)
@@ -249,11 +377,17 @@ def simulate_prediction(
     outlier = gross | (~on_obj)
     base_codes = np.where(outlier, random_codes, patch_codes)
     bits = codes_to_bits(base_codes)
-    flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
+    if config.bit_hazard is None:
+        flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
+    else:
+        flips = _hazard_flips(rng, config, (pts - t) @ R, bits) & ~outlier[:, None]
     pred_bits = bits ^ flips
-    conf_flipped = _confidence(rng, config.flipped_conf_ab, (n, N_BITS))
-    conf_correct = _confidence(rng, config.correct_conf_ab, (n, N_BITS))
-    conf = np.where(flips, conf_flipped, conf_correct)
+    if config.conf_bin_edges is None:
+        conf_flipped = _confidence(rng, config.flipped_conf_ab, (n, N_BITS))
+        conf_correct = _confidence(rng, config.correct_conf_ab, (n, N_BITS))
+        conf = np.where(flips, conf_flipped, conf_correct)
+    else:
+        conf = _histogram_confidence(rng, config, flips)
     code_prob = np.where(pred_bits, conf, 1.0 - conf)
     prediction = Prediction(
         xyz_m=(noisy / 1000.0).astype(np.float32),
@@ -266,6 +400,99 @@ def simulate_prediction(
         t_gt_mm=t.copy(),
     )
     return SimulatedPrediction(prediction, gt_codes, on_obj, outlier | patch_hit)
+
+
+def first_error_cdf(bit_hazard: ArrayLike) -> NDArray[np.float64]:
+    """(16,) P(first wrong bit <= j) from per-bit hazards h_j = P(bit j wrong | bits < j right)."""
+    h = np.clip(np.asarray(bit_hazard, dtype=np.float64), 0.0, 1.0)
+    survive_before = np.concatenate([[1.0], np.cumprod(1.0 - h)[:-1]])
+    return np.cumsum(h * survive_before)
+
+
+def _smooth_uniform_field(rng: np.random.Generator, model_pts_mm: NDArray[np.float64], length_mm: float,
+                          n_features: int = 128) -> NDArray[np.float64]:
+    """(N,) values ~U(0, 1) whose normal scores form a Gaussian field with correlation
+    exp(-r^2 / (2 length^2)) (random Fourier features; one field per call)."""
+    from scipy.special import ndtr
+
+    w = rng.normal(size=(n_features, 3)) / length_mm
+    b = rng.uniform(0.0, 2.0 * np.pi, size=n_features)
+    g = np.sqrt(2.0 / n_features) * np.cos(model_pts_mm @ w.T + b).sum(axis=1)
+    return ndtr(g)
+
+
+def _hazard_flips(rng: np.random.Generator, config: SimulationConfig, model_pts_mm: NDArray[np.float64],
+                  gt_bits: NDArray[np.bool_]):
+    """(N, 16) bool flips of the measured model 5': first wrong bit from the hazards (optionally
+    through a smooth field and with a per-instance bias towards one bit value), later bits wrong
+    with ``after_flip_rate``. gt_bits (N, 16) are the codes the flips apply to."""
+    assert config.bit_hazard is not None and config.after_flip_rate is not None
+    n = model_pts_mm.shape[0]
+    hazard = np.clip(np.asarray(config.bit_hazard) * config.error_scale, 0.0, 1.0)
+    u = (_smooth_uniform_field(rng, model_pts_mm, config.coherence_mm) if config.coherence_mm > 0
+         else rng.random(n))
+    if config.bit_bias is None:
+        first = np.searchsorted(first_error_cdf(hazard), u, side="right")  # 16 = no wrong bit
+    else:
+        # This instance prefers one value of bit j: hazard h (1 + b_j) where the GT bit is 0, h (1 - b_j) where 1.
+        b = rng.choice([-1.0, 1.0], N_BITS) * np.asarray(config.bit_bias, dtype=np.float64)
+        h = np.clip(hazard * (1.0 + b * np.where(gt_bits, -1.0, 1.0)), 0.0, 1.0)
+        cdf = 1.0 - np.cumprod(1.0 - h, axis=1)
+        first = (cdf <= u[:, None]).sum(axis=1)
+    k = np.arange(N_BITS)
+    rates = np.asarray(config.after_flip_rate, dtype=np.float64)
+    if config.after_coherent and config.coherence_mm > 0:
+        after = np.stack([_smooth_uniform_field(rng, model_pts_mm, config.coherence_mm) < rates[j]
+                          for j in range(N_BITS)], axis=1)
+    else:
+        after = rng.random((n, N_BITS)) < rates
+    return (k == first[:, None]) | ((k > first[:, None]) & after)
+
+
+def _histogram_confidence(rng: np.random.Generator, config: SimulationConfig, flips: NDArray[np.bool_]):
+    """(N, 16) confidences max(p, 1 - p) drawn per bit from the right / wrong histograms."""
+    edges = np.asarray(config.conf_bin_edges, dtype=np.float64)
+    u_bin, u_in = rng.random(flips.shape), rng.random(flips.shape)
+    conf = np.empty(flips.shape)
+    for table, wrong in ((config.correct_conf_hist, False), (config.wrong_conf_hist, True)):
+        w = np.asarray(table, dtype=np.float64)
+        cdf = np.cumsum(w, axis=1) / w.sum(axis=1, keepdims=True)
+        for j in range(N_BITS):  # 16 bits, vectorised over points
+            rows = flips[:, j] == wrong
+            b = np.minimum(np.searchsorted(cdf[j], u_bin[rows, j], side="right"), edges.size - 2)
+            conf[rows, j] = edges[b] + (edges[b + 1] - edges[b]) * u_in[rows, j]
+    return np.clip(conf, 0.5, 1.0 - 1e-6)
+
+
+def boundary_distance_mm(points_mm: ArrayLike, is_object: ArrayLike) -> NDArray[np.float64]:
+    """(N,) lateral distance (mm, at the point's depth) of each point to the nearest point of the other
+    class (object vs background), measured in the normalised image plane (x/z, y/z) times z, so a
+    table behind the object still borders it. Infinite when the other class is empty."""
+    pts = np.asarray(points_mm, dtype=np.float64)
+    on_obj = np.asarray(is_object, dtype=bool)
+    plane = pts[:, :2] / pts[:, 2:3]
+    out = np.full(pts.shape[0], np.inf)
+    for mine, other in ((on_obj, ~on_obj), (~on_obj, on_obj)):
+        if mine.any() and other.any():
+            dist, _ = cKDTree(plane[other]).query(plane[mine])
+            out[mine] = dist * pts[mine, 2]
+    return out
+
+
+def _boundary_mask(rng: np.random.Generator, config: SimulationConfig, pts: NDArray[np.float64],
+                   on_obj: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """(N,) predicted foreground of model 4': FN / FP rates by the boundary-distance bin."""
+    edges = np.asarray(config.boundary_edges_mm, dtype=np.float64)
+    dist = boundary_distance_mm(pts, on_obj)
+    b = np.clip(np.searchsorted(edges, dist, side="right") - 1, 0, edges.size - 2)
+    fn = np.asarray(config.mask_fn_by_boundary, dtype=np.float64)[b]
+    if config.instance_mask_recall_ab is not None and on_obj.any():
+        recall = rng.beta(*config.instance_mask_recall_ab)
+        base = float(fn[on_obj].mean())
+        fn = np.clip(fn * (1.0 - recall) / base, 0.0, 1.0) if base > 0 else np.full_like(fn, 1.0 - recall)
+    fp = np.clip(np.asarray(config.mask_fp_by_boundary, dtype=np.float64)[b] * config.error_scale, 0.0, 1.0)
+    u = rng.random(pts.shape[0])
+    return np.where(on_obj, u >= fn, u < fp)
 
 
 def input_precision(prediction: Prediction, code_points_mm: NDArray[np.float64], tolerance_mm: float = 10.0) -> float:

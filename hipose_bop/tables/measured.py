@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from hipose_bop.data.io import dumps_strict
 from hipose_bop.tables.io import write_text_atomic
 from hipose_bop.tables.model import Cell, Column, Provenance, Row, Table, decimals_of
 
@@ -99,7 +100,7 @@ def load_measured(results_dir: str | os.PathLike[str]) -> list[MeasuredRecord]:
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
         try:
             payload = json.loads(path.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as error:
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise ValueError(f"{path}: not valid JSON: {error}") from error
         records.extend(measured_to_records(payload, str(path)))
     return records
@@ -168,4 +169,4 @@ def measured_record_to_dict(record: MeasuredRecord) -> dict[str, Any]:
 def save_measured_atomic(path: str | os.PathLike[str], records: Iterable[MeasuredRecord]) -> Path:
     """Write records as {"records": [...]} (e.g. results/measured/<run>.json), atomically."""
     payload = {"records": [measured_record_to_dict(r) for r in records]}
-    return write_text_atomic(Path(path), json.dumps(payload, indent=1, sort_keys=True) + "\n")
+    return write_text_atomic(Path(path), dumps_strict(payload, where=str(path), indent=1, sort_keys=True) + "\n")

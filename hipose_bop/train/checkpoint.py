@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import random
 import tempfile
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,7 @@ __all__ = [
     "dict_to_rng_state",
     "save_checkpoint",
     "load_checkpoint",
+    "load_torch_file",
     "list_checkpoints",
     "latest_checkpoint",
     "prune_checkpoints",
@@ -84,15 +86,30 @@ def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a training checkpoint safely (``weights_only=True``) and check its keys."""
+def load_torch_file(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(weights_only=True)`` of an untrusted file; every failure (missing, a folder, empty,
+    truncated, a foreign or malicious pickle: UnpicklingError, EOFError, RuntimeError, IndexError, ...)
+    becomes one ValueError naming the file and the expected form."""
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; expected a checkpoint file (.pt)")
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
     try:
-        data = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as error:  # a truncated or foreign file: say which
-        raise ValueError(f"{path}: not a readable checkpoint ({error})") from None
+        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # untrusted bytes: any parser failure
+        from hipose_bop.model.convert import describe_load_failure
+
+        raise ValueError(f"{path}: not a readable checkpoint ({describe_load_failure(error)}); expected a torch file "
+                         "written by `hipose-bop train` (read with weights_only=True)") from None
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """Read a training checkpoint safely (``weights_only=True``) and check its keys."""
+    path = Path(path)
+    data = load_torch_file(path, map_location)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: checkpoint must be a dict; got {type(data).__name__}")
     missing = [k for k in CHECKPOINT_KEYS if k not in data]

@@ -1,4 +1,4 @@
-"""Typed training configuration loaded from YAML (spec hipose.md §11, §12).
+"""Typed training configuration loaded from YAML (docs/method.md §11, §12).
 
 A YAML file mirrors :class:`TrainConfig`: top-level ``name``, ``device`` and the sections
 ``dataset``, ``model``, ``loss``, ``optim``, ``schedule``, ``logging``. Keys missing from the file
@@ -11,9 +11,11 @@ a preset name or a path, plus ``key.sub=value`` overrides (values parsed as YAML
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -36,6 +38,8 @@ __all__ = [
     "apply_overrides",
     "load_config",
     "save_config",
+    "SELECTIONS",
+    "backbone_weights_warning",
 ]
 
 
@@ -88,10 +92,19 @@ class DatasetConfig:
 
 @dataclass
 class ModelConfig:
-    """Network: a preset of ``hipose_bop.model.presets`` plus field overrides."""
+    """Network: a preset of ``hipose_bop.model.presets`` plus field overrides.
+
+    backbone_weights (:mod:`hipose_bop.model.backbone_weights`): ``timm`` (ImageNet weights through
+    timm, as the original; downloads, so only with ``allow_download`` / ``train --allow-download``),
+    a local timm- or torchvision-layout file, or ``none`` (random init: a paper preset warns, the
+    network ends far below the paper). The choice and the file's SHA-256 go into the checkpoints.
+    Released checkpoints and the original's test configs use ``convnext_base``; its train configs
+    ``convnext_large`` (presets ``lmo`` and ``lmo_large``, ...).
+    """
 
     preset: str = "convnext_base"
     backbone_weights: str | None = None
+    allow_download: bool = False
     overrides: dict[str, Any] = field(default_factory=dict)
 
 
@@ -121,7 +134,9 @@ class LossConfig:
 
 @dataclass
 class OptimConfig:
-    """Adam with a constant learning rate (paper: 1e-4); amp = mixed precision on CUDA only."""
+    """Adam with a constant learning rate (paper: 1e-4). amp: mixed precision on CUDA only (bf16
+    where supported, else fp16 with a grad scaler); a named choice of this toolkit for speed: the
+    original trains in fp32 (``amp: false``) and the paper does not say."""
 
     name: str = "adam"
     lr: float = 1e-4
@@ -136,9 +151,18 @@ class OptimConfig:
             raise ValueError(f"optim.lr must be > 0; got {self.lr}")
 
 
+SELECTIONS = ("last", "best_val", "best_on_test_original")
+
+
 @dataclass
 class ScheduleConfig:
-    """Iterations and intervals (paper: batch 32, 380k iterations; original saves every 1000)."""
+    """Iterations and intervals (paper: batch 32, 380k iterations; original saves every 1000).
+
+    select: which weights become ``model_final.pt``: ``last`` (default), ``best_val`` (best
+    validation ``code_acc`` on the held-out *training* images) or ``best_on_test_original`` (the
+    original's rule in hipose/train.py: best score on the *test* split; here scored with the same
+    validation metrics on the test split's GT code labels; optimistic, and every table says so).
+    """
 
     batch_size: int = 32
     iterations: int = 380_000
@@ -148,8 +172,11 @@ class ScheduleConfig:
     val_batches: int = 8
     log_every: int = 20
     seed: int = 0
+    select: str = "last"
 
     def __post_init__(self) -> None:
+        if self.select not in SELECTIONS:
+            raise ValueError(f"schedule.select must be one of {list(SELECTIONS)}; got {self.select!r}")
         for key in ("batch_size", "iterations", "checkpoint_every", "keep_last", "val_every", "log_every"):
             if getattr(self, key) < 1:
                 raise ValueError(f"schedule.{key} must be >= 1; got {getattr(self, key)}")
@@ -195,11 +222,17 @@ def preset_names() -> list[str]:
 def preset_path(name_or_path: str | Path) -> Path:
     """A preset name (``demo``) or a YAML path -> the file path; ValueError if neither exists."""
     path = Path(name_or_path)
-    if path.suffix in (".yaml", ".yml") or path.exists():
-        if not path.is_file():
-            raise ValueError(f"config file {path} does not exist")
-        return path
     candidate = _configs_dir() / f"{name_or_path}.yaml"
+    # A bare preset name wins over whatever is in the current folder (a folder named 'demo' must not
+    # shadow the preset); a YAML suffix or a path with a separator always means a file.
+    text = str(name_or_path)
+    has_separator = "/" in text or os.sep in text
+    is_bare_name = path.suffix not in (".yaml", ".yml") and not has_separator and candidate.is_file()
+    if not is_bare_name and (path.suffix in (".yaml", ".yml") or path.exists()):
+        if not path.is_file():
+            raise ValueError(f"config file {path} does not exist" if not path.exists()
+                             else f"config {path} is a folder; expected a YAML file or a preset {preset_names()}")
+        return path
     if not candidate.is_file():
         raise ValueError(f"unknown config {name_or_path!r}: not a file and not a preset {preset_names()}")
     return candidate
@@ -324,13 +357,29 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
     """Load a preset name or YAML file, apply overrides, validate -> TrainConfig."""
     path = preset_path(name_or_path)
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        from hipose_bop.data.io import read_text
+
+        data = yaml.safe_load(read_text(path, "YAML config")) or {}  # names the file on a decode error
     except yaml.YAMLError as error:
         raise ValueError(f"{path}: not valid YAML ({error})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: top level must be a mapping; got {type(data).__name__}")
     source = str(path) + (" (with overrides)" if overrides else "")
-    return dict_to_config(apply_overrides(data, overrides), source)
+    config = dict_to_config(apply_overrides(data, overrides), source)
+    message = backbone_weights_warning(config)
+    if message is not None:
+        warnings.warn(message, UserWarning, stacklevel=2)
+    return config
+
+
+def backbone_weights_warning(config: TrainConfig) -> str | None:
+    """The warning for a paper-size network (any preset but ``demo``) trained from random backbone
+    weights, else None."""
+    from hipose_bop.model.backbone_weights import RANDOM_INIT_WARNING, backbone_choice
+
+    if config.model.preset != "demo" and backbone_choice(config.model.backbone_weights) == "none":
+        return f"{config.name}: {RANDOM_INIT_WARNING}"
+    return None
 
 
 def save_config(config: TrainConfig, path: str | Path) -> Path:

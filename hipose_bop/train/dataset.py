@@ -7,7 +7,7 @@ draws exactly the batches an uninterrupted run draws, with no data-loader state 
 result does not depend on the number of workers. (The original draws from the global numpy RNG in
 8 workers, which is not reproducible.)
 
-Original behaviour kept (spec §9.1-9.4): instances with ``visib_fract > 0.2``, GT ``bbox_visib``
+Original behaviour kept (docs/method.md §9.1-9.4): instances with ``visib_fract > 0.2``, GT ``bbox_visib``
 jittered by ``aug_Bbox`` with the padding 1.5 inside, colour augmentation on the full image before
 cropping, targets from the GT code image (object rendered alone) and ``mask_visib`` at the sampled
 points. Fix: an instance whose crop has no valid depth is redrawn (the original crashed collation).

@@ -8,7 +8,7 @@ does not care which kind it got. Files are read with ``weights_only=True`` (untr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,7 @@ class TrainedNetwork:
     n_points: int
     padding: float
     color_order: str
+    meta: dict[str, Any] = field(default_factory=dict)  # the checkpoint's 'meta' (config, backbone weights, ...)
 
     def logits(self, inputs: dict[str, torch.Tensor], obj_id: int) -> torch.Tensor:
         """Head logits (B, 1 + 16, N) of ``obj_id`` (channel 0 = mask, then bits MSB first)."""
@@ -56,18 +57,24 @@ def load_trained_network(path: str | Path, device: str | torch.device = "cpu") -
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
-    data = torch.load(path, map_location="cpu", weights_only=True)
+    from hipose_bop.train.checkpoint import load_torch_file
+
+    data = load_torch_file(path)  # unreadable/foreign files -> one ValueError naming the file
     if not isinstance(data, dict) or "model_state_dict" not in data or "meta" not in data:
         raise ValueError(f"{path}: not a hipose-bop training checkpoint (needs 'model_state_dict' and 'meta')")
     meta = data["meta"]
     if not isinstance(meta, dict) or not meta.get("net_config") or not meta.get("obj_ids"):
         raise ValueError(f"{path}: 'meta' lacks 'net_config' / 'obj_ids'")
     # The trained weights replace the backbone's pretrained ones: do not reopen that file.
-    net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
-    obj_ids = [int(o) for o in meta["obj_ids"]]
-    head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if len(obj_ids) > 1 else net_config
-    model = HiPoseNet(head)
-    model.load_state_dict(data["model_state_dict"])
+    try:
+        net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
+        obj_ids = [int(o) for o in meta["obj_ids"]]
+        head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if len(obj_ids) > 1 else net_config
+        model = HiPoseNet(head)
+        model.load_state_dict(data["model_state_dict"])
+    except (ValueError, RuntimeError, TypeError, AttributeError, KeyError) as error:  # a meta/state that does not fit
+        reason = " ".join(str(error).split())[:200]
+        raise ValueError(f"{path}: 'meta' / 'model_state_dict' do not describe a HiPose network ({reason})") from None
     model.to(device).eval()
     ds_cfg = meta.get("config", {}).get("dataset", {})
     return TrainedNetwork(
@@ -78,4 +85,5 @@ def load_trained_network(path: str | Path, device: str | torch.device = "cpu") -
         n_points=int(ds_cfg.get("n_points", net_config.n_points)),
         padding=float(ds_cfg.get("padding", 1.5)),
         color_order=str(ds_cfg.get("color_order", "bgr")),
+        meta=meta,
     )

@@ -1,4 +1,4 @@
-"""The training loop: ``train(config) -> Path`` (spec hipose.md §11, issue #6 item 3).
+"""The training loop: ``train(config) -> Path`` (docs/method.md §11, issue #6 item 3).
 
 - One network per object (paper, ``dataset.per_object: true``; the objects are trained one after
   the other into ``<run>/obj_XXXXXX``) or one network for all objects (``per_object: false``; the
@@ -12,7 +12,7 @@
   the model, optimiser and RNG states are restored, so on CPU the resumed run is bitwise the
   uninterrupted one.
 - Validation every ``schedule.val_every`` steps on held-out *training* images (never the test
-  split; the original validated and picked checkpoints on the test split, pitfall 9): loss, mask
+  split; the original validated and picked checkpoints on the test split, docs/method.md §17.9): loss, mask
   accuracy and bit accuracy on the visible object points.
 - Logs: ``train.csv``, ``val.csv``, TensorBoard under ``tensorboard/``, a tqdm bar with loss and
   samples/s.
@@ -124,12 +124,12 @@ def build_model(config: TrainConfig, n_objects: int) -> tuple[nn.Module, Any]:
 
     overrides = dict(config.model.overrides)
     if config.model.backbone_weights:
-        overrides["backbone_weights"] = Path(config.model.backbone_weights)
+        overrides["backbone_weights"] = config.model.backbone_weights  # "timm", "none" or a file path
     overrides.setdefault("crop_size", config.dataset.crop_size)
     overrides.setdefault("n_points", config.dataset.n_points)
     net_config = get_preset(config.model.preset, **overrides)
     head_config = net_config.replace(n_code_bits=17 * n_objects - 1) if n_objects > 1 else net_config
-    return HiPoseNet(head_config), net_config
+    return HiPoseNet(head_config, allow_download=config.model.allow_download), net_config
 
 
 def _network_inputs(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -329,6 +329,13 @@ def train_objects(
     builder = make_point_index_builder(net_config) if net_config is not None else None
     n_bits = int(getattr(net_config, "n_code_bits", 16)) if net_config is not None else 16
     train_set = CropDataset(source, train_records, config.dataset, obj_ids, True, sched.seed, builder, n_bits)
+    val_source = source
+    if sched.select == "best_on_test_original":
+        # The original rule (hipose/train.py): scores on the *test* split pick the weights. Optimistic.
+        if not isinstance(source, BopFrameSource):
+            raise ValueError("schedule.select=best_on_test_original needs a BOP dataset (validates on its test split)")
+        val_source = BopFrameSource(dataclasses.replace(config.dataset, split=source.ds.params.test_split), obj_ids)
+        val_records = val_source.instances()
 
     opt_cls = torch.optim.AdamW if config.optim.name == "adamw" else torch.optim.Adam
     optimizer = opt_cls(model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay)
@@ -351,11 +358,15 @@ def train_objects(
             model, device_ids=[device.index] if device.type == "cuda" else None
         )
 
+    weights_info = getattr(model, "backbone_weights_info", None)
     meta = {
         "config": config_to_dict(config),
         "net_config": net_config.to_dict() if hasattr(net_config, "to_dict") else None,
         "obj_ids": [int(o) for o in obj_ids],
         "n_objects": n_objects,
+        # What the numbers of this network depend on (run metadata and table cells repeat them).
+        "backbone_weights": weights_info.to_dict() if hasattr(weights_info, "to_dict") else None,
+        "selection": sched.select,
     }
     writer = None
     train_log = val_log = None
@@ -428,12 +439,23 @@ def train_objects(
             return
         n_val = min(len(val_records), config.dataset.val_max_samples)
         val_set = CropDataset(
-            source, val_records, config.dataset, obj_ids, False, sched.seed, builder, n_bits, length=n_val
+            val_source, val_records, config.dataset, obj_ids, False, sched.seed, builder, n_bits, length=n_val
         )
         val_batch = min(local_batch, n_val)
         metrics = evaluate(
             model, loader_for(val_set, range(n_val), val_batch), config, n_objects, device, sched.val_batches
         )
+        if sched.select != "last":
+            best_path = run_dir / "model_best.pt"
+            previous = torch.load(best_path, map_location="cpu", weights_only=True)["score"] if best_path.is_file() \
+                else -math.inf
+            if metrics["code_acc"] >= previous:  # ">=" as the original: a later equal score wins
+                payload = {"model_state_dict": model.state_dict(), "step": int(step), "score": metrics["code_acc"],
+                           "meta": {**meta, "selected_step": int(step)}}
+                from hipose_bop.data.io import atomic_write
+
+                with atomic_write(best_path, "wb") as handle:
+                    torch.save(payload, handle)
         if val_log is not None:
             val_log.write({"step": step, **metrics})
         if writer is not None:
@@ -490,6 +512,9 @@ def train_objects(
         writer.close()
     if dist.is_main:
         final = {"model_state_dict": model.state_dict(), "step": step, "meta": meta}
+        if sched.select != "last" and (run_dir / "model_best.pt").is_file():
+            best = torch.load(run_dir / "model_best.pt", map_location="cpu", weights_only=True)
+            final = {"model_state_dict": best["model_state_dict"], "step": int(best["step"]), "meta": best["meta"]}
         tmp = run_dir / ".model_final.pt.tmp"
         torch.save(final, tmp)
         os.replace(tmp, run_dir / "model_final.pt")

@@ -77,7 +77,7 @@ def test_yolox_dict_file_known_answer(yolox: DetectionSet) -> None:
     s = summarize_detections(yolox)
     assert s.score_min == pytest.approx(0.0010, abs=1e-4) and s.score_max == pytest.approx(0.979, abs=1e-3)
     assert s.boxes_with_negative_origin == 2605
-    assert len(filter_by_score(yolox, 0.5)) == 1444  # hipose.md §9.5
+    assert len(filter_by_score(yolox, 0.5)) == 1444  # docs/method.md §9.5
 
 
 def test_bop23_coco_sample_known_answer(bop23: DetectionSet) -> None:

@@ -84,7 +84,7 @@ def _code_to_depth_distance_mm(img, enc, gt, cam, depth_mm):
     p_cam = enc.code_points_mm[img[v, u]] @ np.asarray(gt.R).T + gt.t_mm
     z = depth_mm[v, u].astype(np.float64)
     K = cam.K
-    # Pixel centres at +0.5, the renderer's sampling convention (bop_protocol §5.2).
+    # Pixel centres at +0.5, the renderer's sampling convention (docs/bop_rules.md §5.2).
     obs = np.stack([(u + 0.5 - K[0, 2]) * z / K[0, 0], (v + 0.5 - K[1, 2]) * z / K[1, 1], z], 1)
     ok = (z > 0) & np.isfinite(p_cam[:, 0])
     return np.linalg.norm(p_cam - obs, axis=1)[ok]

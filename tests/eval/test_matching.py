@@ -63,7 +63,7 @@ def test_multi_threshold_equals_single_threshold_matching() -> None:
 
 
 def test_localization_scores() -> None:
-    # The spec's synthetic case: error 0.01 vs an invalid GT, 0.30 vs the valid one.
+    # The synthetic case of docs/bop_rules.md §4.4: error 0.01 vs an invalid GT, 0.30 vs the valid one.
     scene, obj, valid = [2, 2], [5, 5], [False, True]
     for th, recall in ((0.2, 0.0), (0.35, 1.0)):
         m = match_poses([1.0], [[0.01, 0.30]], th, gt_valid=valid)

@@ -1,4 +1,4 @@
-"""Original checkpoint layout <-> our network (`hipose.md` §6.6, §11)."""
+"""Original checkpoint layout <-> our network (`docs/method.md` §6.6, §11)."""
 
 from __future__ import annotations
 
@@ -74,7 +74,7 @@ def test_every_listed_key_maps_with_its_shape(preset: str, meta_network, key_lis
 def test_load_synthetic_original_checkpoint_strictly(tmp_path: Path, empty_network, key_list_path) -> None:
     keys = read_key_list(key_list_path("convnext_base"))
     original = _synthetic_original_state(keys)
-    # DataParallel-style prefix inside the train.py wrapper (§11)
+    # DataParallel-style prefix inside the train.py wrapper (docs/method.md §11)
     wrapped = {
         "model_state_dict": collections.OrderedDict(("module." + k, v) for k, v in original.items()),
         "optimizer_state_dict": {"state": {}, "param_groups": [{"lr": 1e-4, "params": [0]}]},

@@ -45,7 +45,7 @@ def test_exact_parameter_counts(preset: str, expected: int, meta_network) -> Non
     # the tied `final` conv is one module in two stages (counted once, two state-dict keys)
     assert net.cnn_up_stages[2][0] is net.cnn_up_stages[3][1]
     summed = sum(v.numel() for k, v in net.state_dict().items() if "running_" not in k and "num_batches" not in k)
-    assert summed - expected == 4160  # `hipose.md` §6.6
+    assert summed - expected == 4160  # `docs/method.md` §6.6
 
 
 @pytest.mark.parametrize("preset", ["convnext_base", "convnext_large"])

@@ -1,4 +1,4 @@
-"""PSP decoder pieces (`hipose.md` §6.3)."""
+"""PSP decoder pieces (`docs/method.md` §6.3)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""RandLA helpers and the neighbour-index builder (`hipose.md` §6.2, §9.3)."""
+"""RandLA helpers and the neighbour-index builder (`docs/method.md` §6.2, §9.3)."""
 
 from __future__ import annotations
 

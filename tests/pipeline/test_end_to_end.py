@@ -54,7 +54,7 @@ def test_pipeline_writes_valid_submissions_and_scores(tiny_run: dict) -> None:
     assert summary.n_predictions == tiny_run["n_detections"]
     assert set(summary.csv_paths) == {"A2", "A0"}
     for variant, path in summary.csv_paths.items():
-        assert path.name == f"hiposebop-{variant}_demo-test.csv"
+        assert path.name == f"hiposebop-{variant}-dets_demo-test.csv"  # detections label in the name
         assert validate_bop19_csv(path) == []
         estimates = load_bop19_csv(path)
         by_image: dict[tuple[int, int], set[float]] = {}

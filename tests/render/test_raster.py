@@ -1,5 +1,5 @@
 """CpuDepthRenderer against known answers (exact coverage, ray-plane depth), float64 ray casting and the GL
-Renderer (bop_protocol.md §5.2 conventions: pixel centres at +0.5, camera Z in mm, top-left tie rule)."""
+Renderer (docs/bop_rules.md §5.2 conventions: pixel centres at +0.5, camera Z in mm, top-left tie rule)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Renderer conventions checked against independent numpy / Open3D computations (bop_protocol.md §5.2)."""
+"""Renderer conventions checked against independent numpy / Open3D computations (docs/bop_rules.md §5.2)."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from hipose_bop.render.reference import raycast_first_hits
 W, H = 640, 480
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
 BOX_EXTENTS_MM = (120.0, 80.0, 50.0)
-BOX_POSES = [  # (axis-angle rad, t_mm): tilted boxes at 600-1500 mm as in the spec's measurement
+BOX_POSES = [  # (axis-angle rad, t_mm): tilted boxes at 600-1500 mm as in the measurement of docs/bop_rules.md §5.2
     (np.array([0.3, -0.5, 0.2]), np.array([15.0, -20.0, 600.0])),
     (np.array([-0.9, 0.2, 0.6]), np.array([-60.0, 40.0, 1000.0])),
     (np.array([0.1, 0.95, -0.4]), np.array([80.0, 70.0, 1500.0])),

@@ -1,4 +1,4 @@
-"""Independent, deliberately naive implementation of hipose.md §4.3 (loops over points, dicts).
+"""Independent, deliberately naive implementation of docs/method.md §4.3 (loops over points, dicts).
 
 Written from the pseudocode only, without the package's tables or solver, to check that
 ``solve_reference`` is bit-exact. Never used outside the tests.

@@ -1,4 +1,4 @@
-"""solve_reference vs an independent loop implementation of hipose.md §4.3, bit for bit."""
+"""solve_reference vs an independent loop implementation of docs/method.md §4.3, bit for bit."""
 
 from __future__ import annotations
 

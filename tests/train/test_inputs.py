@@ -34,7 +34,7 @@ YOLOX_BOX_CAN = [375.75, 226.625, 60.0, 89.875]  # scene 2, image 3, obj 5 (test
 
 def test_box_maths_known_answers() -> None:
     assert N_POINTS == 2730
-    # Detection boxes are int()-truncated on load, then padded x1.5 and squared (spec §9.2).
+    # Detection boxes are int()-truncated on load, then padded x1.5 and squared (docs/method.md §9.2).
     assert pad_box_xywh([375, 226, 60, 89]) == (360, 204, 90, 133)
     assert box_to_square_box((360, 204, 90, 133)) == (338, 204, 133, 133)
     # int() truncates toward zero: at x1 < 0 the square is side-1 wide (parity).

@@ -1,0 +1,40 @@
+"""CLI: ``visualize`` (pictures of pose estimates and an HTML gallery)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def _visualize(args: argparse.Namespace) -> int:
+    from hipose_bop.visualize import VisualizeConfig, visualize_results
+
+    obj_ids = tuple(int(v) for v in args.obj_id.split(",")) if args.obj_id else None
+    config = VisualizeConfig(obj_ids=obj_ids, worst=args.worst, max_images=args.max_images,
+                             depth_range_mm=args.depth_range_mm)
+    path, rows = visualize_results(args.results, args.dataset_root, Path(args.out), dataset=args.dataset,
+                                   split=args.split, config=config, n_workers=args.workers,
+                                   cache_dir=args.cache_dir, progress=not args.quiet)
+    n_est = sum(len(r.estimates) for r in rows)
+    print(f"{len(rows)} images, {n_est} estimates (correct = MSSD/d < {config.mssd_th:g} and MSPD < "
+          f"{config.mspd_th_px:g} px at 640 px width)")
+    print(f"wrote {path}")
+    return 0
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("visualize", help="pictures of pose estimates (contours, depth difference) and an "
+                              "HTML gallery")
+    p.add_argument("results", help="METHOD_DATASET-SPLIT.csv (BOP'19 results)")
+    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    p.add_argument("--out", required=True, help="output folder (index.html, images/, errors/)")
+    p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
+    p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
+    p.add_argument("--obj-id", default=None, help="comma-separated object ids to draw (default: all)")
+    p.add_argument("--worst", type=int, default=None, help="only the N images with the largest error")
+    p.add_argument("--max-images", type=int, default=None, help="at most N images")
+    p.add_argument("--depth-range-mm", type=float, default=50.0, help="heat-map range (+-mm)")
+    p.add_argument("--workers", type=int, default=1, help="processes for the error tables (default 1)")
+    p.add_argument("--cache-dir", default=None, help="error cache of the evaluation engine (reused if present)")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_visualize)

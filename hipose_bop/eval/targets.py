@@ -1,0 +1,109 @@
+"""Test targets of a split (bop_toolkit ``scripts/enumerate_test_targets.py``) and the BOP24 target list.
+
+BOP19 (``test_targets_bop19.json``): per scene (the dataset's test scenes), per image in increasing id,
+one record per object with at least one GT instance of ``visib_fract >= min_visib_fract`` (0.1), in
+the order the objects first appear in ``scene_gt.json``; ``inst_count`` = the number of such
+instances. Records are ``{"im_id", "inst_count", "obj_id", "scene_id"}`` (keys sorted, as the toolkit's
+``inout.save_json`` writes them).
+
+BOP24 (``test_targets_bop24.json``): one ``{"im_id", "scene_id"}`` record per image. The toolkit at
+the pinned commit has no BOP24 mode in ``enumerate_test_targets.py``; its ``eval_bop24_pose.py`` uses
+only the (scene_id, im_id) of each record (``targets_org[scene_id][im_id]``) and takes the objects
+from the image's GT. We list the images that hold at least one BOP19 target, which is what the
+official ``test_targets_bop24.json`` of the classic BOP datasets lists, in the same order.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from hipose_bop.data import BopDataset
+from hipose_bop.data.io import BopFormatError, load_json, save_json_atomic
+
+__all__ = [
+    "TARGETS_FILENAMES",
+    "enumerate_targets_bop19",
+    "enumerate_targets_bop24",
+    "load_targets_bop24",
+    "write_targets",
+]
+
+TARGETS_FILENAMES = {"bop19": "test_targets_bop19.json", "bop24": "test_targets_bop24.json"}
+
+
+def _split_scene_ids(ds: BopDataset, split: str) -> list[int]:
+    """bop_toolkit ``dp_split["scene_ids"]``: the dataset's test scenes, else the split's scene folders."""
+    if split == ds.params.test_split and ds.params.test_scene_ids:
+        return list(ds.params.test_scene_ids)
+    return ds.scene_ids(split)
+
+
+def enumerate_targets_bop19(ds: BopDataset, split: str, min_visib_fract: float = 0.1,
+                            scene_ids: Sequence[int] | None = None) -> list[dict[str, int]]:
+    """BOP19 target records of a split (see the module docstring); needs ``scene_gt_info.json``."""
+    out: list[dict[str, int]] = []
+    for scene_id in (scene_ids if scene_ids is not None else _split_scene_ids(ds, split)):
+        scene = ds.scene_path(split, scene_id)
+        if not ds.has_gt_info(split, scene_id):
+            raise BopFormatError(f"{scene / 'scene_gt_info.json'}: not found (run `hipose-bop gt-info` first)")
+        scene_gt = load_json(scene / "scene_gt.json", keys_to_int=True)
+        for im_id in sorted(scene_gt):
+            gts = ds.gt(split, scene_id, im_id)
+            infos = ds.gt_info(split, scene_id, im_id)
+            if len(infos) != len(gts):
+                raise BopFormatError(f"{scene / 'scene_gt_info.json'}: image {im_id} has {len(infos)} records; "
+                                     f"expected {len(gts)} (one per scene_gt.json instance)")
+            counts: dict[int, int] = {}  # insertion order = first appearance in scene_gt, as the toolkit
+            for gt, info in zip(gts, infos):
+                if info.visib_fract >= min_visib_fract:
+                    counts[gt.obj_id] = counts.get(gt.obj_id, 0) + 1
+            out.extend({"im_id": int(im_id), "inst_count": int(n), "obj_id": int(o), "scene_id": int(scene_id)}
+                       for o, n in counts.items())
+    return out
+
+
+def enumerate_targets_bop24(ds: BopDataset, split: str, min_visib_fract: float = 0.1,
+                            scene_ids: Sequence[int] | None = None) -> list[dict[str, int]]:
+    """BOP24 target records: the images of the BOP19 targets, in their order."""
+    seen: dict[tuple[int, int], None] = {}
+    for rec in enumerate_targets_bop19(ds, split, min_visib_fract, scene_ids):
+        seen.setdefault((rec["scene_id"], rec["im_id"]), None)
+    return [{"im_id": im_id, "scene_id": scene_id} for scene_id, im_id in seen]
+
+
+def write_targets(dataset_root: str | os.PathLike[str], dataset: str, task: str = "bop19",
+                  split: str | None = None, min_visib_fract: float = 0.1,
+                  out: str | os.PathLike[str] | None = None) -> Path:
+    """Write the targets file of ``task`` ("bop19" | "bop24"), by default into the dataset folder."""
+    if task not in TARGETS_FILENAMES:
+        raise ValueError(f"targets task must be one of {sorted(TARGETS_FILENAMES)}; got {task!r}")
+    ds = BopDataset(dataset_root, dataset)
+    split = split or ds.params.test_split
+    if split == "test" and ds.params.test_split != "test":
+        split = ds.params.test_split  # e.g. tless: test -> test_primesense, the toolkit's default split type
+    fn = enumerate_targets_bop19 if task == "bop19" else enumerate_targets_bop24
+    records = fn(ds, split, min_visib_fract)
+    path = Path(out) if out is not None else ds.path / TARGETS_FILENAMES[task]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    save_json_atomic(path, records)
+    return path
+
+
+def load_targets_bop24(path: str | os.PathLike[str]) -> list[tuple[int, int]]:
+    """(scene_id, im_id) of a BOP24 targets file, deduplicated in order of first appearance (the
+    toolkit's ``targets_org`` dict order). Extra keys (obj_id, inst_count of a BOP19 file) are ignored,
+    as the toolkit does, so a ``test_targets_bop19.json`` works too."""
+    path = Path(path)
+    if not path.is_file():
+        raise BopFormatError(f"{path}: targets file not found (write it with `hipose-bop targets --task bop24`)")
+    data = load_json(path)
+    if not isinstance(data, list):
+        raise BopFormatError(f"{path}: expected a list of {{\"im_id\": int, \"scene_id\": int}} records")
+    seen: dict[tuple[int, int], None] = {}
+    for idx, rec in enumerate(data):
+        if not isinstance(rec, dict) or not all(isinstance(rec.get(k), int) for k in ("scene_id", "im_id")):
+            raise BopFormatError(f"{path}: target {idx}: expected {{\"im_id\": int, \"scene_id\": int}}; got {rec!r}")
+        seen.setdefault((int(rec["scene_id"]), int(rec["im_id"])), None)
+    return list(seen)
