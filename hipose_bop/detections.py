@@ -17,12 +17,10 @@ Layer 1: imports only numpy, json, gzip and pycocotools.
 
 from __future__ import annotations
 
-import contextlib
 import gzip
 import json
 import math
 import os
-import tempfile
 import warnings
 import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -32,6 +30,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hipose_bop.atomic import atomic_write
 
 FORMATS = ("dict", "coco", "gt_oracle")
 _FORMAT_ALIASES = {
@@ -754,29 +754,10 @@ def detections_to_coco_records(dets: DetectionSet) -> list[dict[str, Any]]:
     return records
 
 
-def _default_file_mode() -> int:
-    """0o666 minus the umask (as hipose_bop.data.io.default_file_mode; floor 1 cannot import it)."""
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return 0o666 & ~int(line.split()[1], 8)
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
 def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, _default_file_mode())  # mkstemp's 0600 -> what any file of the user gets
-        with os.fdopen(fd, "wb") as handle:
-            data = text.encode("utf-8")
-            handle.write(gzip.compress(data) if path.suffix == ".gz" else data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    data = text.encode("utf-8")
+    with atomic_write(path, "wb") as handle:
+        handle.write(gzip.compress(data) if path.suffix == ".gz" else data)
 
 
 def save_detections_dict_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:

@@ -13,10 +13,8 @@ warning, and score and time must be finite.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -24,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+
+from hipose_bop.atomic import atomic_write
 
 __all__ = [
     "BOP19_HEADER",
@@ -280,28 +280,9 @@ def save_bop19_csv_atomic(path: str | os.PathLike[str], estimates: Iterable[Pose
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     lines = [BOP19_HEADER] + [_format_row(est) for est in estimates]
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, _default_file_mode())  # mkstemp's 0600 -> what any file of the user gets
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            handle.write("\n".join(lines))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_write(path, "w", encoding="utf-8", newline="") as handle:
+        handle.write("\n".join(lines))
     return path
-
-
-def _default_file_mode() -> int:
-    """0o666 minus the umask (as hipose_bop.data.io.default_file_mode; floor 1 cannot import it)."""
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return 0o666 & ~int(line.split()[1], 8)
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return 0o666 & ~mask
 
 
 def check_consistent_timings(estimates: Sequence[PoseEstimate]) -> list[tuple[int, int, float, float]]:

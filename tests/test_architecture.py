@@ -8,6 +8,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "hipose_bop"
 
 FLOORS = {
+    "atomic": 0,
     "geometry": 1, "results": 1, "detections": 1,
     "render": 2,
     "data": 3, "encoding": 3,

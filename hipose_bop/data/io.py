@@ -14,24 +14,26 @@ as ``null`` by default, or refused with ``nonfinite="error"`` (the message names
 
 from __future__ import annotations
 
-import contextlib
 import gzip
+import hashlib
 import json
 import math
 import os
 import tempfile
 import zlib
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from hipose_bop.atomic import atomic_write, default_file_mode
+
 __all__ = [
     "BopFormatError",
     "atomic_write",
     "default_file_mode",
+    "file_sha256",
     "ensure_writable_dir",
     "read_bytes",
     "read_text",
@@ -50,35 +52,14 @@ class BopFormatError(ValueError):
     """A BOP file is missing, unreadable or malformed; the message names file, key and expected form."""
 
 
-def default_file_mode() -> int:
-    """Mode of a file the user creates: 0o666 minus the process umask (read without changing it)."""
-    with contextlib.suppress(OSError, ValueError):
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return 0o666 & ~int(line.split()[1], 8)
-    mask = os.umask(0o022)  # no /proc: read by setting and restoring
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextlib.contextmanager
-def atomic_write(path: str | os.PathLike[str], mode: str = "w") -> Iterator[Any]:
-    """Open a temporary file beside ``path`` and move it onto ``path`` only if the block succeeds.
-
-    The temp name is unique (mkstemp); the final file gets :func:`default_file_mode`.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        os.fchmod(fd, default_file_mode())
-        with os.fdopen(fd, mode) as handle:
-            yield handle
-        os.replace(tmp_name, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp_name)
-        raise
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """Hex SHA-256 of a file's bytes, read in 1 MiB chunks (the one helper: encodings, checkpoints,
+    backbone weights, detection files and cache keys use it)."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def ensure_writable_dir(path: str | os.PathLike[str], what: str = "output folder") -> Path:

@@ -9,7 +9,6 @@ shapes are wrong, or when the source model's SHA-256 differs from the expected o
 
 from __future__ import annotations
 
-import hashlib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm.auto import tqdm
 
 from hipose_bop.data.bop import BopDataset
-from hipose_bop.data.io import atomic_write
+from hipose_bop.data.io import atomic_write, file_sha256
 from hipose_bop.encoding.hierarchy import vertices_to_codes
 from hipose_bop.encoding.upsample import mesh_to_upsampled
 
@@ -131,15 +130,6 @@ def mesh_to_encoding(
     return SurfaceEncoding(
         FORMAT_VERSION, int(n_bits), v, f, codes, face_codes, points, source_sha256, int(seed), int(obj_id), source_kind
     )
-
-
-def file_sha256(path: str | Path) -> str:
-    """Hex SHA-256 of a file's bytes."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def save_encoding(path: str | Path, encoding: SurfaceEncoding) -> Path:

@@ -11,14 +11,16 @@ Stage 2 (:func:`score_error_tables`, instant): GT validity by visibility ranking
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import multiprocessing as mp
 import os
 import shutil
 import signal
+import threading
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -162,6 +164,22 @@ class _WorkerSetup:
 
 
 _STATE: dict[str, Any] = {}
+
+
+@contextlib.contextmanager
+def _sigint_ignored_in_children() -> Iterator[None]:
+    """Spawn workers with SIGINT ignored from their first instruction: an ignored signal survives exec
+    and Python then installs no KeyboardInterrupt handler, so a Ctrl-C to the process group cannot
+    hit a worker that is still starting up (before ``_die_with_parent``), which would print a fatal
+    interpreter error. The parent keeps its own handler outside this short window."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _die_with_parent() -> None:
@@ -563,36 +581,10 @@ def compute_error_tables(
     rows: list[dict[str, Any]] = []
     gt_rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=f"BOP19 errors {dataset}/{split}", unit="im", disable=not progress)
-    if n_workers <= 1:
-        saved = dict(_STATE)
-        _worker_init(setup)
-        _STATE["inst_counts"] = inst_counts
-        try:
-            for job in jobs:
-                r, g = _image_errors(job)
-                rows.extend(r)
-                gt_rows.extend(g)
-                bar.update(1)
-        finally:
-            _STATE.clear()
-            _STATE.update(saved)
-    else:
-        # Fresh interpreters (spawn): GL contexts do not survive fork. An executor, unlike mp.Pool, fails
-        # with BrokenProcessPool instead of hanging when a worker dies (e.g. a script calling this
-        # outside an `if __name__ == "__main__":` guard).
-        ctx = mp.get_context("spawn")
-        pool = ProcessPoolExecutor(n_workers, mp_context=ctx, initializer=_pool_init, initargs=(setup, inst_counts))
-        try:
-            futures = [pool.submit(_worker_run, job) for job in jobs]
-            for future in as_completed(futures):
-                r, g = future.result()
-                rows.extend(r)
-                gt_rows.extend(g)
-                bar.update(1)
-        except BaseException:
-            _kill_pool(pool)  # SIGINT/SIGTERM or a failed image: no worker may outlive this call
-            raise
-        pool.shutdown(wait=True)
+    for r, g in iter_image_errors(jobs, setup, inst_counts, n_workers):
+        rows.extend(r)
+        gt_rows.extend(g)
+        bar.update(1)
     bar.close()
 
     import pandas as pd  # here, not at module level: spawned workers never need it (~1 s of start-up each)
@@ -641,6 +633,39 @@ def _auto_workers(n_workers: int | None, n_jobs: int, n_pairs: int, with_vsd: bo
     if work_s < 2 * _SPAWN_S:
         return 1
     return max(1, min(os.cpu_count() or 1, n_jobs, int(work_s // _SPAWN_S)))
+
+
+def iter_image_errors(jobs: Sequence[Any], setup: _WorkerSetup, inst_counts: dict,
+                      n_workers: int) -> Iterator[tuple[list[dict[str, Any]], list[dict[str, Any]]]]:
+    """(error rows, GT rows) of each job, in completion order: in this process (``n_workers <= 1``,
+    the per-process state saved and restored around it) or in spawned workers, which are torn down
+    on any error, signal or early exit of the consumer (shared by the BOP19 and BOP24 stages)."""
+    if n_workers <= 1:
+        saved = dict(_STATE)
+        _worker_init(setup)
+        _STATE["inst_counts"] = inst_counts
+        try:
+            for job in jobs:
+                yield _image_errors(job)
+        finally:
+            _STATE.clear()
+            _STATE.update(saved)
+        return
+    # Fresh interpreters (spawn): GL contexts do not survive fork. An executor, unlike mp.Pool, fails
+    # with BrokenProcessPool instead of hanging when a worker dies (e.g. a script calling this
+    # outside an `if __name__ == "__main__":` guard).
+    with _sigint_ignored_in_children():
+        pool = ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"), initializer=_pool_init,
+                                   initargs=(setup, inst_counts))
+    try:
+        with _sigint_ignored_in_children():
+            futures = [pool.submit(_worker_run, job) for job in jobs]  # the workers are spawned here
+        for future in as_completed(futures):
+            yield future.result()
+    except BaseException:
+        _kill_pool(pool)  # SIGINT/SIGTERM, a failed image or a consumer that stopped: no worker may outlive this
+        raise
+    pool.shutdown(wait=True)
 
 
 def _kill_pool(pool: ProcessPoolExecutor) -> None:

@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing as mp
 import os
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -231,28 +229,9 @@ def _run_jobs(jobs: Sequence[Any], setup: Any, n_workers: int, progress: bool, d
 
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=desc, unit="im", disable=not progress)
-    if n_workers <= 1:
-        saved = dict(bop19._STATE)
-        bop19._worker_init(setup)
-        bop19._STATE["inst_counts"] = {}
-        try:
-            for job in jobs:
-                rows.extend(bop19._image_errors(job)[0])
-                bar.update(1)
-        finally:
-            bop19._STATE.clear()
-            bop19._STATE.update(saved)
-    else:
-        pool = ProcessPoolExecutor(n_workers, mp_context=mp.get_context("spawn"), initializer=bop19._pool_init,
-                                   initargs=(setup, {}))
-        try:
-            for future in as_completed([pool.submit(bop19._worker_run, job) for job in jobs]):
-                rows.extend(future.result()[0])
-                bar.update(1)
-        except BaseException:
-            bop19._kill_pool(pool)
-            raise
-        pool.shutdown(wait=True)
+    for r, _ in bop19.iter_image_errors(jobs, setup, {}, n_workers):
+        rows.extend(r)
+        bar.update(1)
     bar.close()
     return rows
 

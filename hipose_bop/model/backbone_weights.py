@@ -21,7 +21,6 @@ training checkpoints' ``meta["backbone_weights"]``.
 
 from __future__ import annotations
 
-import hashlib
 import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -29,6 +28,8 @@ from typing import Any
 
 import torch
 from torch import nn
+
+from hipose_bop.data.io import file_sha256
 
 __all__ = [
     "BackboneWeights",
@@ -84,15 +85,6 @@ def backbone_choice(value: str | Path | None) -> str:
     if str(value).strip().lower() == "timm":
         return "timm"
     return "file"
-
-
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file, read in 1 MiB chunks."""
-    digest = hashlib.sha256()
-    with Path(path).open("rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:

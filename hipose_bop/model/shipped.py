@@ -24,8 +24,7 @@ from typing import Any
 
 import torch
 
-from hipose_bop.data.io import atomic_write, dumps_strict
-from hipose_bop.encoding.surface import file_sha256
+from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 from hipose_bop.model.convert import load_checkpoint_file
 
 __all__ = [

@@ -29,7 +29,7 @@ from typing import Any
 import yaml
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write, dumps_strict
+from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 
 __all__ = ["RealRunCheck", "check_real", "format_check_real", "load_runs", "reproduce_tables", "run_inputs_hash",
            "run_sources"]
@@ -378,19 +378,17 @@ def _checkpoint_facts(path: Path) -> tuple[str, str, str]:
     """(sha256, backbone weights, selection) of one checkpoint; reads its meta through a memory map."""
     import torch
 
-    from hipose_bop.pipeline.run import _sha256
-
     try:
         data = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
         meta = data.get("meta", {}) if isinstance(data, dict) else {}
     except Exception as error:  # noqa: BLE001 - a dry run reports, it does not stop
-        return _sha256(path), f"unreadable checkpoint ({type(error).__name__})", "?"
+        return file_sha256(path), f"unreadable checkpoint ({type(error).__name__})", "?"
     weights = meta.get("backbone_weights") or {}
     if weights:
         text = str(weights.get("choice")) + (f" sha256:{weights['sha256']}" if weights.get("sha256") else "")
     else:
         text = str(meta.get("config", {}).get("model", {}).get("backbone_weights") or "none") + " (not recorded)"
-    return _sha256(path), text, str(meta.get("selection", "last"))
+    return file_sha256(path), text, str(meta.get("selection", "last"))
 
 
 def check_real(runs_file: str | Path, env: dict[str, str] | None = None) -> list[RealRunCheck]:

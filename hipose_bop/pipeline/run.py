@@ -9,13 +9,12 @@ checkpoint selection rule; CSV names carry the detections label (``oracle`` for 
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write, dumps_strict
+from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 from hipose_bop.detections import (
     DetectionSet,
     filter_detections,
@@ -140,14 +139,6 @@ def load_run_detections(
     return select_instances(dets, instances)
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def _network_metadata(networks: dict[int, TrainedNetwork], checkpoints: Path) -> dict[str, Any]:
     """Backbone weights, selection rule and training config name per object, from the checkpoints."""
     files = [checkpoints] if checkpoints.is_file() else sorted(checkpoints.rglob("model_final.pt"))
@@ -159,7 +150,7 @@ def _network_metadata(networks: dict[int, TrainedNetwork], checkpoints: Path) ->
             "choice": str(meta.get("config", {}).get("model", {}).get("backbone_weights") or "none"),
             "sha256": None, "note": "checkpoint written before backbone weights were recorded"}
         selection[str(obj_id)] = str(meta.get("selection", "last"))
-    return {"checkpoints": {str(f): _sha256(f) for f in files}, "backbone_weights": backbone,
+    return {"checkpoints": {str(f): file_sha256(f) for f in files}, "backbone_weights": backbone,
             "selection": selection}
 
 

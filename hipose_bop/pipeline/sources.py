@@ -21,10 +21,11 @@ error naming the file and where to put it (no silent fallback).
 
 from __future__ import annotations
 
-import hashlib
 import re
 from dataclasses import dataclass
 from pathlib import Path
+
+from hipose_bop.data.io import file_sha256
 
 __all__ = [
     "DetectionSource",
@@ -150,14 +151,6 @@ class ResolvedDetections:
                 "description": self.description, "sha256": self.sha256}
 
 
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for chunk in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
 def _label_of_file(path: Path) -> str:
     """A short CSV-safe label of a detection file: its stem without a ``_<dataset>-<split>`` tail."""
     stem = re.sub(r"_[a-z0-9]+-[a-z0-9_]+$", "", path.name.split(".")[0])
@@ -183,7 +176,7 @@ def resolve_detections(dataset: str, spec: str, detections_dir: str | Path | Non
                     f"(not found: {path}); copy it from the HiPose release's hipose/detection_results/ "
                     f"(keep the subfolder) or pass --detections-dir / a file path")
             return ResolvedDetections("source", spec, path, source.detector, None)
-        return ResolvedDetections("source", spec, path, source.detector, _sha256(path) if digest else None)
+        return ResolvedDetections("source", spec, path, source.detector, file_sha256(path) if digest else None)
     path = Path(spec)
     if not path.is_file():
         if any(n == spec for _, n in DETECTION_SOURCES):
@@ -193,4 +186,4 @@ def resolve_detections(dataset: str, spec: str, detections_dir: str | Path | Non
                                          f"({sorted(n for d, n in DETECTION_SOURCES if d == dataset)}) or 'gt'")
         return ResolvedDetections("file", _label_of_file(path), path, "detection file", None)
     return ResolvedDetections("file", _label_of_file(path), path, "detection file",
-                              _sha256(path) if digest else None)
+                              file_sha256(path) if digest else None)
