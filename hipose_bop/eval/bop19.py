@@ -18,7 +18,6 @@ import multiprocessing as mp
 import os
 import shutil
 import signal
-import threading
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -168,18 +167,16 @@ _STATE: dict[str, Any] = {}
 
 @contextlib.contextmanager
 def _sigint_ignored_in_children() -> Iterator[None]:
-    """Spawn workers with SIGINT ignored from their first instruction: an ignored signal survives exec
-    and Python then installs no KeyboardInterrupt handler, so a Ctrl-C to the process group cannot
-    hit a worker that is still starting up (before ``_die_with_parent``), which would print a fatal
-    interpreter error. The parent keeps its own handler outside this short window."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    """Spawn workers with SIGINT blocked from their first instruction (the mask survives fork and exec;
+    the worker then ignores SIGINT in ``_die_with_parent``, which discards a pending one), so a Ctrl-C
+    to the process group cannot hit a worker that is still starting up, which would print a fatal
+    interpreter error. In the parent a SIGINT that arrives meanwhile stays pending and is delivered
+    when the block ends (the multiprocessing resource tracker is spawned the same way)."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _die_with_parent() -> None:
