@@ -33,5 +33,9 @@ echo "setup: installing hipose-bop and its dependencies into $VENV (first time: 
 "$VENV/bin/python" -m pip install -q -e ".[dev]"
 # pyrender pins PyOpenGL 3.1.0; 3.1.10 is the version every check of docs/install.md §5 passed with
 # (EGL and OSMesa). It must be a separate pip call, or the resolver backtracks pyrender.
-"$VENV/bin/python" -m pip install -q "PyOpenGL==3.1.10" 2>&1 | grep -v "pyrender .* requires" || true
+# pip then reports the deliberate conflict with pyrender's pin as an "ERROR:" although the install
+# succeeded; say what it is in one line instead.
+"$VENV/bin/python" -m pip install -q "PyOpenGL==3.1.10" 2>&1 \
+  | grep -v -e "pyrender .* requires" -e "dependency resolver does not currently take into account" || true
+echo "setup: PyOpenGL 3.1.10 installed over pyrender's pin 3.1.0 on purpose (docs/install.md §5)"
 echo "setup: done"

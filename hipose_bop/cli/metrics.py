@@ -33,8 +33,10 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.literature:
         from hipose_bop.eval.literature import evaluate_literature
 
+        min_score = None if args.literature_min_score < 0 else args.literature_min_score
         lit = evaluate_literature(results, args.dataset_root, dataset=args.dataset, preset=args.literature,
-                                  progress=not args.quiet)
+                                  progress=not args.quiet, image_set=args.image_set, min_score=min_score,
+                                  instances=args.literature_instances)
         lit.errors.to_csv(out / "literature_errors.csv", index=False)
         for title, table in (("ADD(-S)<0.1d recall", lit.add_s_recall), ("AUC ADD-S", lit.auc_adds),
                              ("AUC ADD(-S)", lit.auc_add_s)):
@@ -109,6 +111,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cache-dir", default=None, help="error cache (default: OUT/cache)")
     p.add_argument("--literature", choices=("paper", "bop"), default=None,
                    help="also report ADD(-S) recall and AUC with this symmetric-object preset")
+    p.add_argument("--image-set", default="bop19",
+                   help="images of the --literature metrics: bop19 (the targets file), test_all (every test image), "
+                        "keyframe (<dataset>/keyframe.txt) or a keyframe file path")
+    p.add_argument("--literature-min-score", type=float, default=0.5,
+                   help="--literature: drop estimates below this score, as the original test.py (<0: keep all)")
+    p.add_argument("--literature-instances", choices=("inst_count", "all"), default="inst_count",
+                   help="--literature: per target the inst_count best estimates, or every estimate")
     p.add_argument("--device", default=None, help="torch device for MSSD/MSPD ('cuda', 'auto'); default numpy")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--allow-non-rotation", action="store_true",

@@ -68,3 +68,21 @@ def test_evaluate_with_worker_processes(tmp_path: Path, test_data_dir: Path, lmo
     assert one.bop_json() == two.bop_json()
     assert 0.5 <= one.ar < 1.0
     assert one.tables.errors.equals(two.tables.errors)
+
+
+def test_evaluate_literature_options(tmp_path: Path, test_data_dir: Path, lmo_frame_root: Path,
+                                     capsys: pytest.CaptureFixture) -> None:
+    """--image-set, --literature-min-score and --literature-instances reach the literature metrics."""
+    rows = [e for e in load_bop19_csv(test_data_dir / "lmo_test_gt_bop19.csv") if (e.scene_id, e.im_id) == (2, 3)]
+    low = save_bop19_csv_atomic(tmp_path / "low_lmo-test.csv", [type(e)(e.scene_id, e.im_id, e.obj_id, 0.4, e.R,
+                                                                         e.t_mm, e.time_s) for e in rows])
+    common = ["evaluate", str(low), "--dataset-root", str(lmo_frame_root), "--workers", "1", "--quiet",
+              "--literature", "paper"]
+    capsys.readouterr()
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0  # score 0.4 < 0.5: dropped as in test.py
+    assert "ADD(-S)<0.1d recall [paper]: mean 0.0000" in capsys.readouterr().out
+    assert main([*common, "--out", str(tmp_path / "b"), "--literature-min-score", "-1", "--image-set", "bop19",
+                 "--literature-instances", "all"]) == 0
+    assert "ADD(-S)<0.1d recall [paper]: mean 1.0000" in capsys.readouterr().out
+    assert main([*common, "--out", str(tmp_path / "c"), "--image-set", str(tmp_path / "no_keyframes.txt")]) == 2
+    assert "no_keyframes.txt" in capsys.readouterr().err
