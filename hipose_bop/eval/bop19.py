@@ -504,6 +504,21 @@ def _warn_untargeted(estimates: Sequence[PoseEstimate], targets: Sequence[Any], 
                       f"image {e.im_id} object {e.obj_id})", stacklevel=3)
 
 
+def dataset_and_split(results_csv: Path, dataset_root: str | os.PathLike[str], dataset: str | None,
+                      split: str | None) -> tuple[BopDataset, str]:
+    """The dataset and split a results file is scored on: the arguments when given, else its BOP file
+    name (``METHOD_DATASET-SPLIT[_TYPE].csv``); a name that does not parse is an error only when
+    ``dataset`` is not given."""
+    name = None
+    try:
+        name = parse_result_filename(results_csv)
+    except ValueError:
+        if dataset is None:
+            raise
+    ds = BopDataset(dataset_root, dataset or name.dataset)  # type: ignore[union-attr]
+    return ds, _resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
+
+
 def _resolve_split(ds: BopDataset, name_split: str | None, name_split_type: str | None, split: str | None) -> str:
     if split is not None:
         return split
@@ -539,16 +554,8 @@ def compute_error_tables(
     cfg = config or Bop19Config()
     results_csv = Path(results_csv)
     root = Path(dataset_root)
-    name = None
-    try:
-        name = parse_result_filename(results_csv)
-    except ValueError:
-        if dataset is None:
-            raise
-    dataset = dataset or (name.dataset if name else None)
-    assert dataset is not None
-    ds = BopDataset(root, dataset)
-    split = _resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
+    ds, split = dataset_and_split(results_csv, root, dataset, split)
+    dataset = ds.name
     delta = float(cfg.vsd_delta_mm if cfg.vsd_delta_mm is not None else ds.params.vsd_delta_mm)
 
     targets = ds.targets_bop19(cfg.targets_filename)

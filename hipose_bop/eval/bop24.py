@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 from hipose_bop import __version__
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError, ensure_writable_dir, save_json_atomic
-from hipose_bop.results import PoseEstimate, load_bop19_csv, parse_result_filename
+from hipose_bop.results import PoseEstimate, load_bop19_csv
 
 from . import bop19
 from .targets import load_targets_bop24
@@ -254,16 +254,8 @@ def compute_detection_error_tables(
     n_workers: None = automatic (in this process for small submissions: spawning costs seconds)."""
     cfg = config or Bop24Config()
     results_csv = Path(results_csv)
-    name = None
-    try:
-        name = parse_result_filename(results_csv)
-    except ValueError:
-        if dataset is None:
-            raise
-    dataset = dataset or (name.dataset if name else None)
-    assert dataset is not None
-    ds = BopDataset(dataset_root, dataset)
-    split = bop19._resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
+    ds, split = bop19.dataset_and_split(results_csv, dataset_root, dataset, split)
+    dataset = ds.name
     images = load_targets_bop24(ds.path / cfg.targets_filename)
     gts = _gt_table(ds, split, images)
     gts["valid"] = gts["visib_fract"].to_numpy() >= cfg.visib_gt_min
