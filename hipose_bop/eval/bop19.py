@@ -19,7 +19,7 @@ import os
 import shutil
 import signal
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -400,6 +400,31 @@ def _file_digest(h: Any, path: Path) -> None:
             h.update(chunk)
 
 
+def digest_inputs(h: Any, results_csv: Path, ds: BopDataset, split: str, targets_filename: str,
+                  obj_ids: Iterable[int], images: Sequence[tuple[int, int]], with_camera_and_depth: bool) -> None:
+    """Feed ``h`` (a hashlib object) the content of the input files of an evaluation, in a fixed order:
+    the results CSV, the targets file, models_info.json and each object's eval PLY, (the dataset camera
+    file,) per scene of ``images`` scene_gt.json, scene_gt_info.json and scene_camera.json, (and each
+    image's depth PNG). Shared by the BOP19 and BOP24 cache keys."""
+    _file_digest(h, results_csv)
+    _file_digest(h, ds.path / targets_filename)
+    _file_digest(h, ds.models_dir("eval") / "models_info.json")
+    for obj_id in sorted(obj_ids):
+        _file_digest(h, ds.model_path(obj_id, "eval"))
+    if with_camera_and_depth:
+        _file_digest(h, ds.path / ds.params.camera_file)
+    for scene_id in sorted({s for s, _ in images}):
+        scene = ds.scene_path(split, scene_id)
+        for name in ("scene_gt.json", "scene_gt_info.json", "scene_camera.json"):
+            _file_digest(h, scene / name)
+    if with_camera_and_depth:
+        for scene_id, im_id in images:
+            try:
+                _file_digest(h, ds.depth_path(split, scene_id, im_id))
+            except BopFormatError:
+                h.update(f"<no depth {scene_id}/{im_id}>".encode())
+
+
 def _cache_key(results_csv: Path, ds: BopDataset, split: str, targets: Sequence[Any], cfg: Bop19Config,
                delta: float, allow_non_rotation: bool = False) -> str:
     """Content hash of every input the error tables depend on: the results CSV, the target list, the
@@ -408,23 +433,9 @@ def _cache_key(results_csv: Path, ds: BopDataset, split: str, targets: Sequence[
     image's depth PNG, the dataset parameters, the evaluation parameters and the code version. The
     dataset's location is not part of it: a moved dataset keeps its cache, an edited one never hits."""
     h = hashlib.sha256()
-    _file_digest(h, results_csv)
-    _file_digest(h, ds.path / cfg.targets_filename)
-    models = ds.models_dir("eval")
-    _file_digest(h, models / "models_info.json")
-    for obj_id in sorted({t.obj_id for t in targets}):
-        _file_digest(h, ds.model_path(obj_id, "eval"))
-    _file_digest(h, ds.path / ds.params.camera_file)
     images = sorted({(t.scene_id, t.im_id) for t in targets})
-    for scene_id in sorted({s for s, _ in images}):
-        scene = ds.scene_path(split, scene_id)
-        for name in ("scene_gt.json", "scene_gt_info.json", "scene_camera.json"):
-            _file_digest(h, scene / name)
-    for scene_id, im_id in images:
-        try:
-            _file_digest(h, ds.depth_path(split, scene_id, im_id))
-        except BopFormatError:
-            h.update(f"<no depth {scene_id}/{im_id}>".encode())
+    digest_inputs(h, results_csv, ds, split, cfg.targets_filename, {t.obj_id for t in targets}, images,
+                  with_camera_and_depth=True)
     h.update(json.dumps([ENGINE_VERSION, __version__, ds.name, split, delta, repr(ds.params), cfg.vsd_taus,
                          cfg.vsd_normalized_by_diameter, cfg.vsd_cost, cfg.max_sym_disc_step,
                          cfg.targets_filename, cfg.vsd_renderer, allow_non_rotation]).encode())

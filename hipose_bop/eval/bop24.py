@@ -194,14 +194,8 @@ def _cache_key(results_csv: Path, ds: BopDataset, split: str, images: Sequence[t
                obj_ids: Sequence[int], cfg: Bop24Config, allow_non_rotation: bool) -> str:
     """Content hash of every input of the BOP24 error tables (no depth: MSSD and MSPD only)."""
     h = hashlib.sha256()
-    bop19._file_digest(h, results_csv)
-    bop19._file_digest(h, ds.path / cfg.targets_filename)
-    bop19._file_digest(h, ds.models_dir("eval") / "models_info.json")
-    for obj_id in sorted(obj_ids):
-        bop19._file_digest(h, ds.model_path(obj_id, "eval"))
-    for scene_id in sorted({s for s, _ in images}):
-        for name in ("scene_gt.json", "scene_gt_info.json", "scene_camera.json"):
-            bop19._file_digest(h, ds.scene_path(split, scene_id) / name)
+    bop19.digest_inputs(h, results_csv, ds, split, cfg.targets_filename, obj_ids, images,
+                        with_camera_and_depth=False)
     h.update(json.dumps([ENGINE_VERSION, bop19.ENGINE_VERSION, __version__, ds.name, split, repr(ds.params),
                          cfg.max_sym_disc_step, cfg.estimates_per_image(ds.name), allow_non_rotation]).encode())
     return h.hexdigest()[:20]
