@@ -18,6 +18,7 @@ import multiprocessing as mp
 import os
 import shutil
 import signal
+import threading
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -170,13 +171,27 @@ def _sigint_ignored_in_children() -> Iterator[None]:
     """Spawn workers with SIGINT blocked from their first instruction (the mask survives fork and exec;
     the worker then ignores SIGINT in ``_die_with_parent``, which discards a pending one), so a Ctrl-C
     to the process group cannot hit a worker that is still starting up, which would print a fatal
-    interpreter error. In the parent a SIGINT that arrives meanwhile stays pending and is delivered
-    when the block ends (the multiprocessing resource tracker is spawned the same way)."""
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    interpreter error.
+
+    Blocking SIGINT in this thread is not enough for the parent: another thread of the process (e.g.
+    torch's) may take a process-directed signal, and Python then runs the handler in this thread at
+    the next bytecode, possibly between exec'ing a worker and writing its start-up data, which makes
+    the worker die with ``EOFError``. So SIGINT and SIGTERM are also only recorded here and raised
+    again when the spawning is done (the multiprocessing resource tracker is spawned the same way)."""
+    deferred: list[int] = []
+    previous: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():  # handlers can only be set from there
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda signum, _frame: deferred.append(signum))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
+        if deferred:
+            signal.raise_signal(deferred[0])  # now handled as if it had come after the spawning
 
 
 def _die_with_parent() -> None:

@@ -10,12 +10,14 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from hipose_bop.eval.bop19 import _sigint_ignored_in_children
 from hipose_bop.results import load_bop19_csv, save_bop19_csv_atomic
 
 from .conftest import TEST_DATA, changed, snapshot
@@ -169,3 +171,33 @@ def test_closed_stdout_exits_quietly(tmp_path: Path) -> None:
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 141, err.decode()
     assert err.decode().strip() == ""
+
+
+def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
+    """A process-directed SIGINT taken by a thread that does not block it (torch's, say) must not
+    raise inside the spawning block (it would cut a worker's start-up data short), only after it."""
+    go = threading.Event()
+
+    def kill_when_told() -> None:
+        go.wait()
+        os.kill(os.getpid(), signal.SIGINT)
+
+    other = threading.Thread(target=kill_when_told)  # started before the block: SIGINT not blocked there
+    other.start()
+    raised_inside = False
+    try:
+        with _sigint_ignored_in_children():
+            try:
+                go.set()
+                other.join()
+                for _ in range(10_000):  # bytecodes at which Python would run a pending handler
+                    time.sleep(0)
+            except KeyboardInterrupt:
+                raised_inside = True
+                raise
+    except KeyboardInterrupt:
+        pass
+    else:
+        pytest.fail("the deferred SIGINT was lost")
+    assert not raised_inside
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
