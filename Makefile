@@ -28,6 +28,7 @@ test-slow: install
 
 lint: install
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/mypy
 
 ## The embedded demo, end to end: dataset, encoding, training, detections, prediction, every solver,
 ## BOP evaluation, tables.

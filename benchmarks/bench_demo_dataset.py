@@ -19,8 +19,8 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
+from hipose_bop.synth import DemoConfig, generate_demo_dataset, validate_demo_dataset  # noqa: E402
 
 
 def _folder_bytes(folder: Path) -> int:

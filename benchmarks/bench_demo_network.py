@@ -27,6 +27,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -75,6 +76,10 @@ def main() -> int:
     parser.add_argument("--train-command", default=None, help="the training command, for the model card")
     parser.add_argument("--machine", default=None, help="the machine that trained it, for the model card")
     parser.add_argument("--commit", default=None, help="commit of the training code (default: git HEAD)")
+    parser.add_argument("--write-presets", action="store_true",
+                        help="write the fitted simulator as the preset hipose_bop/assets/sim_demo_network.json and "
+                        "its error_scale-scaled version (first-iteration precision 66.1 %%, the paper's Table 2) as "
+                        "hipose_bop/assets/sim_paper_lmo_fitted.json")
     args = parser.parse_args()
     if args.export_to is not None and (args.train_command is None or args.machine is None):
         parser.error("--export-to needs --train-command and --machine (they go into the model card)")
@@ -143,14 +148,36 @@ def main() -> int:
     simulated_obj = study.run_solver_study(error_stats.simulate_like(test_preds, sim_objects, per_object, args.seed),
                                            solver_objects, variants, n_boot=n_boot, seed=args.seed, progress=False)
     gaps_obj = study.simulator_gaps(network, simulated_obj)
+    # The fitted model scaled (error_scale only) to the paper's first-iteration precision, bisected on the
+    # validation records (never on the test split); then the same study on the test records.
+    scaled, scaled_precision = error_stats.scale_to_precision(val_preds, sim_objects, fitted, 0.661, seed=args.seed)
+    scaled = dataclasses.replace(scaled, name="paper_lmo_fitted")
+    simulated_scaled = study.run_solver_study(error_stats.simulate_like(test_preds, sim_objects, scaled, args.seed),
+                                              solver_objects, variants, n_boot=n_boot, seed=args.seed, progress=False)
+    if args.write_presets:
+        assets = REPO / "hipose_bop" / "assets"
+        source = (f"{checkpoint.name} on its {len(val_images)} validation images ({args.dataset} {train_split}, "
+                  f"seed {args.seed})")
+        how = {fitted.name: f"fitted to the shipped demo network's measured error statistics ({source}; "
+                            "error_stats.fit_simulation_config, benchmarks/bench_demo_network.py)",
+               scaled.name: f"the demo_network fit with error_scale {scaled.error_scale}, bisected on the same "
+                            f"validation records to the paper's 66.1 % first-iteration precision "
+                            f"(reached {100 * scaled_precision:.1f} %; error_stats.scale_to_precision)"}
+        for config in (fitted, scaled):
+            with atomic_write(assets / f"sim_{config.name}.json") as handle:
+                handle.write(dumps_strict({"config": config_to_dict(config), "how_fitted": how[config.name]},
+                                          indent=1))
     paper = study.paper_numbers(REPO / "baselines")
     notes = [f"demo network: {checkpoint.name} on {args.dataset} {test_split}, GT-oracle boxes with 10 % jitter",
              f"fitted simulator: the measured error model of hipose_bop.solvers.simulate, each field set to the "
              f"network's statistic on the {len(val_images)} validation images of the run (fit_simulation_config), "
              "simulated on the points and GT poses of the test records (simulate_like)",
              "fitted per object: the same, one fit per object (fit_per_object)"]
+    notes.append(f"fitted, scaled to 66.1 %: the fitted model with error_scale {scaled.error_scale} (bisected on the "
+                 f"validation records to a first-iteration precision of {100 * scaled_precision:.1f} %)")
     markdown = study.study_to_markdown(network, paper, "demo network",
-                                       {"fitted simulator": simulated, "fitted per object": simulated_obj}, notes)
+                                       {"fitted simulator": simulated, "fitted per object": simulated_obj,
+                                        "fitted, scaled to 66.1 %": simulated_scaled}, notes)
 
     ar = {v: s.get("bop19_average_recall") for v, s in summary.scores.items()}
     report = {
@@ -174,6 +201,8 @@ def main() -> int:
         "fitted_simulator_per_object": {str(k): config_to_dict(v) for k, v in per_object.items()},
         "simulated_per_object": study.study_to_dict(simulated_obj),
         "simulator_gaps_per_object": gaps_obj,
+        "fitted_simulator_scaled": {**config_to_dict(scaled), "achieved_first_iteration_precision": scaled_precision},
+        "simulated_scaled": study.study_to_dict(simulated_scaled),
         "wall_s": time.perf_counter() - start,
     }
     if args.export_to is not None:
@@ -204,9 +233,10 @@ def main() -> int:
         print(f"| {row.variant} | {iv.value:.1f} [{iv.lo:.1f}, {iv.hi:.1f}] | {'' if a is None else f'{a:.3f}'} | "
               f"{row.median_rot_err_deg:.1f} | {row.median_trans_err_mm:.1f} | {s.value:.1f} "
               f"({s.value - iv.value:+.1f}) | {so.value:.1f} ({so.value - iv.value:+.1f}) |")
-    levels = zip(network.precision.get("A2", []), simulated.precision.get("A2", []))
-    print("A2 precision per iteration (network / simulated): "
-          + ", ".join(f"{n.value:.1f}/{m.value:.1f}" for n, m in levels))
+    levels = zip(network.precision.get("A2", []), simulated.precision.get("A2", []),
+                 simulated_scaled.precision.get("A2", []))
+    print("A2 precision per iteration (network / fitted simulator / fitted, scaled to 66.1 %): "
+          + ", ".join(f"{n.value:.1f}/{m.value:.1f}/{k.value:.1f}" for n, m, k in levels))
     print(f"max |sim - network| {gaps['max_abs_gap_pts']:.2f} points (per object "
           f"{gaps_obj['max_abs_gap_pts']:.2f}); within 3: {gaps['within']} (per object {gaps_obj['within']})")
     print(f"wrote {args.out} ({report['wall_s']:.0f} s)")

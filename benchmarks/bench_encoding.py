@@ -3,7 +3,7 @@
 Steps timed (median of ``--repeats`` runs): upsampling, the balanced hierarchical 2-means on the
 upsampled can (91,330 vertices) and on exactly 2^16 of its vertices, face labels + correspondence
 points, npz save/load (with its consistency check), the region tables of every level
-(``hipose_bop.encoding.tables.build_region_tables``, when present) and one 640x480 code image.
+(``hipose_bop.encoding.regions.build_region_tables``, when present) and one 640x480 code image.
 Prints a table and writes reports/bench_encoding.json (atomically).
 Usage: ``python benchmarks/bench_encoding.py [--repeats 3]``.
 """
@@ -90,7 +90,7 @@ def main() -> int:
         rows.append(("load npz + consistency check", t, ""))
 
     try:
-        from hipose_bop.encoding.tables import build_region_tables
+        from hipose_bop.encoding.regions import build_region_tables
     except ImportError:
         rows.append(("region tables (all levels)", float("nan"), "tables.py not present"))
     else:

@@ -88,7 +88,7 @@ def main() -> int:
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as generated:
         if args.generate_images > 0:
-            from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
+            from hipose_bop.synth import DemoConfig, generate_demo_dataset
 
             per_scene = min(50, args.generate_images)
             config = DemoConfig.preset("default", name="demoevalbench", seed=3, n_train_scenes=0,

@@ -63,9 +63,9 @@ ds = BopDataset(root, "demo")
 cfg = bop19.Bop19Config()
 setup = bop19._WorkerSetup(root, "demo", "test", cfg, 15.0, None, None)
 t = time.perf_counter()
-bop19._worker_init(setup)
+worker = bop19._ImageWorker(setup)
 for obj_id in sorted({tg.obj_id for tg in ds.targets_bop19()}):
-    bop19._model(obj_id)
+    worker.model(obj_id)
 t_models = time.perf_counter() - t
 t = time.perf_counter()
 tables = bop19.compute_error_tables(csv, root, n_workers=1, progress=False)

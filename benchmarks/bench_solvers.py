@@ -26,8 +26,8 @@ import numpy as np  # noqa: E402
 
 from hipose_bop.data import BopDataset  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
+from hipose_bop.encoding.regions import build_region_tables  # noqa: E402
 from hipose_bop.encoding.surface import mesh_to_encoding  # noqa: E402
-from hipose_bop.encoding.tables import build_region_tables  # noqa: E402
 from hipose_bop.geometry import rotation_angle_deg  # noqa: E402
 from hipose_bop.solvers import SolverObject, get_variant, solve, solve_reference  # noqa: E402
 from hipose_bop.solvers.simulate import (  # noqa: E402

@@ -51,10 +51,11 @@ runs:
       drop_20pct: {dropout_rate: 0.2}
     tables: [supp_noisy_depth]
   - id: demo_network
-    kind: network              # the demo model trained by `make demo` (results/demo)
+    kind: network              # the shipped demo network (hipose_bop/assets/demo_network.pt) as run by `make demo`
     dataset: demo
     results: demo              # read results/demo/run (written by make demo); runs it when missing
-    tables: [tab1_ablation, tab5_bop]
+    # Tab. 2 and Fig. 4 from the solver study on the run's per-point outputs (records matched to GT).
+    tables: [tab1_ablation, tab2_outlier_precision, fig4_initial_bit, tab5_bop]
   - id: lmo_network
     kind: network
     dataset: lmo               # real LM-O: needs HIPOSE_BOP_DATASETS and HIPOSE_BOP_CHECKPOINTS_LMO

@@ -73,7 +73,7 @@ def ours_evaluate(task: str, csv: Path, datasets_root: Path, workers: int | None
     """Wall seconds and scores of ``hipose-bop evaluate --task TASK`` as a fresh process, with a fresh
     error cache (the numba cache is the given folder: empty = first run after install)."""
     out = work / f"ours_{task}_{workers}_{time.monotonic_ns()}"
-    cmd = [sys.executable, "-m", "hipose_bop", "evaluate", "--task", task, str(csv), "--dataset-root",
+    cmd = [sys.executable, "-m", "hipose_bop", "evaluate", "--task", task, str(csv), "--datasets-root",
            str(datasets_root), "--out", str(out), "--quiet"]
     if workers is not None:
         cmd += ["--workers", str(workers)]
@@ -103,7 +103,7 @@ def demo_dataset(root: Path, n_images: int, seed: int = 3, width: int = 640, hei
                                    "height": height}))
     subprocess.run([sys.executable, "-m", "hipose_bop", "make-demo", "--datasets-root", str(root), "--config",
                     str(cfg), "--quiet", "--no-validate"], check=True)
-    subprocess.run([sys.executable, "-m", "hipose_bop", "targets", "--task", "bop24", "--dataset-root", str(root),
+    subprocess.run([sys.executable, "-m", "hipose_bop", "targets", "--task", "bop24", "--datasets-root", str(root),
                     "--dataset", "demo"], check=True, capture_output=True)
     return root
 

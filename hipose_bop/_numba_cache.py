@@ -53,7 +53,7 @@ def configure_numba_cache(package_dir: str | os.PathLike[str] | None = None) -> 
     if not _writable(cache):
         return None  # nowhere to write: numba compiles in memory, as before
     os.environ["NUMBA_CACHE_DIR"] = str(cache)
-    config = sys.modules.get("numba.core.config")
+    config: Any = sys.modules.get("numba.core.config")  # a module: its settings are plain attributes
     if config is not None:  # numba imported already: its config read the environment at import
         config.CACHE_DIR = str(cache)
     return cache
@@ -62,6 +62,6 @@ def configure_numba_cache(package_dir: str | os.PathLike[str] | None = None) -> 
 def njit(*args: Any, **kwargs: Any) -> Any:
     """``numba.njit`` with the cache folder settled first (use it instead of importing numba)."""
     configure_numba_cache()
-    import numba
+    import numba  # here: numba reads NUMBA_CACHE_DIR when first imported, so the folder is settled first
 
     return numba.njit(*args, **kwargs)

@@ -30,8 +30,9 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pycocotools import mask as mask_utils
 
-from hipose_bop.atomic import atomic_write
+from hipose_bop.atomic import write_bytes_atomic, write_gzip_atomic
 
 FORMATS = ("dict", "coco", "gt_oracle")
 _FORMAT_ALIASES = {
@@ -430,12 +431,12 @@ def load_detections(path: str | os.PathLike[str], format: str = "auto", decode_m
 
 def rle_to_mask(rle: Mapping[str, Any]) -> NDArray[np.bool_]:
     """Decode a COCO RLE (compressed string or uncompressed list counts) to an (H, W) bool mask."""
-    from pycocotools import mask as mask_utils
-
     height, width = (int(v) for v in rle["size"])
     counts = rle["counts"]
     if isinstance(counts, list):
-        encoded = mask_utils.frPyObjects({"counts": counts, "size": [height, width]}, height, width)
+        # the stub's RLE type knows only compressed (str/bytes) counts; pycocotools also takes a list
+        encoded = mask_utils.frPyObjects({"counts": counts, "size": [height, width]},  # type: ignore[call-overload]
+                                         height, width)
     else:
         encoded = {"counts": counts.encode("ascii") if isinstance(counts, str) else counts, "size": [height, width]}
     return mask_utils.decode(encoded).astype(bool)
@@ -443,12 +444,12 @@ def rle_to_mask(rle: Mapping[str, Any]) -> NDArray[np.bool_]:
 
 def mask_to_rle(mask: NDArray[np.bool_]) -> dict[str, Any]:
     """Encode an (H, W) bool mask as a compressed COCO RLE {"counts": str, "size": [H, W]}."""
-    from pycocotools import mask as mask_utils
-
     if mask.ndim != 2:
         raise ValueError(f"mask must be (H, W), got shape {mask.shape}")
     rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
-    return {"counts": rle["counts"].decode("ascii"), "size": [int(s) for s in rle["size"]]}
+    counts = rle["counts"]  # bytes from encode()
+    return {"counts": counts.decode("ascii") if isinstance(counts, bytes) else counts,
+            "size": [int(s) for s in rle["size"]]}
 
 
 def detection_to_mask(det: Detection) -> NDArray[np.bool_] | None:
@@ -479,23 +480,49 @@ def _replace(det: Detection, **changes: Any) -> Detection:
 
 
 def jitter_boxes_xywh(
-    boxes_xywh: NDArray[np.float64],
+    boxes_xywh: Any,
     seed: int | np.random.Generator,
     shift_frac: float = 0.1,
     scale_frac: float = 0.1,
-) -> NDArray[np.float64]:
-    """Randomly shift and scale boxes (GDR-Net "DZI"-style, uniform noise relative to box size).
+    *,
+    same_scale: bool = False,
+    padding: float = 1.0,
+    integer: bool = False,
+) -> NDArray[Any]:
+    """Randomly shift and scale boxes by uniform noise relative to the box size: the one box jitter
+    of the package (GT-oracle detections and training crops).
 
-    boxes_xywh: (N, 4) [x, y, w, h] px. The centre moves by U(-shift_frac, shift_frac) * (w, h) and
-    each side is scaled by 1 + U(-scale_frac, scale_frac). Returns (N, 4) float64.
+    boxes_xywh: (N, 4) or (4,) [x, y, w, h] px with w, h > 0. The centre moves by
+    U(-shift_frac, shift_frac) * (w, h); the sides are scaled by 1 + U(-scale_frac, scale_frac) and
+    then by ``padding``. Two draw schemes, each kept exactly so seeded runs repeat:
+
+    - ``same_scale=False`` (GDR-Net "DZI", the GT-oracle detections): one scale per side; the
+      shifts (N, 2) of all boxes are drawn first, then the scales (N, 2).
+    - ``same_scale=True`` (the original HiPose `aug_Bbox`, training): one scale for both sides;
+      box by box, the scale is drawn first, then the shift (2,).
+
+    ``integer=True`` rounds as `aug_Bbox` does: size = max(int(w * s * padding), 1), corner =
+    int(centre - size / 2). Returns (N, 4) float64 (int64 with ``integer``).
     """
     boxes = np.asarray(boxes_xywh, dtype=np.float64).reshape(-1, 4)
     if shift_frac < 0 or scale_frac < 0 or scale_frac >= 1:
         raise ValueError(f"need shift_frac >= 0 and 0 <= scale_frac < 1, got {shift_frac}, {scale_frac}")
+    if np.any(boxes[:, 2:] <= 0):
+        raise ValueError(f"boxes_xywh must have positive width and height; got {boxes_xywh!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     size = boxes[:, 2:]
-    centre = boxes[:, :2] + size / 2 + rng.uniform(-shift_frac, shift_frac, size.shape) * size
-    new_size = size * (1 + rng.uniform(-scale_frac, scale_frac, size.shape))
+    if same_scale:
+        draws = rng.random((len(boxes), 3))  # per box: scale, then shift x, y (aug_Bbox's order)
+        scale = (1.0 + scale_frac * (2.0 * draws[:, :1] - 1.0)) * np.ones((1, 2))
+        shift = shift_frac * (2.0 * draws[:, 1:] - 1.0)
+    else:
+        shift = rng.uniform(-shift_frac, shift_frac, size.shape)
+        scale = 1 + rng.uniform(-scale_frac, scale_frac, size.shape)
+    centre = boxes[:, :2] + size / 2 + shift * size
+    new_size = size * scale * padding  # (w * s) * padding, as aug_Bbox; * 1.0 is exact
+    if integer:
+        new_size = np.maximum(np.trunc(new_size), 1.0)
+        return np.concatenate([np.trunc(centre - new_size / 2.0), new_size], axis=1).astype(np.int64)
     return np.concatenate([centre - new_size / 2, new_size], axis=1)
 
 
@@ -594,6 +621,7 @@ def targets_to_counts(targets: Iterable[Any]) -> dict[tuple[int, int, int], int]
     """
     counts: dict[tuple[int, int, int], int] = {}
     for index, target in enumerate(targets):
+        values: tuple[Any, ...]
         if isinstance(target, Mapping):
             values = (target.get("scene_id"), target.get("im_id"), target.get("obj_id"), target.get("inst_count", 1))
         elif isinstance(target, (tuple, list)):
@@ -756,8 +784,7 @@ def detections_to_coco_records(dets: DetectionSet) -> list[dict[str, Any]]:
 
 def _write_text_atomic(path: Path, text: str) -> None:
     data = text.encode("utf-8")
-    with atomic_write(path, "wb") as handle:
-        handle.write(gzip.compress(data) if path.suffix == ".gz" else data)
+    (write_gzip_atomic if path.suffix == ".gz" else write_bytes_atomic)(path, data)
 
 
 def save_detections_dict_atomic(path: str | os.PathLike[str], dets: DetectionSet) -> None:

@@ -6,7 +6,8 @@ Z forward); ``K`` is the 3x3 pinhole matrix.
 
 The Kabsch fit is written here rather than taken from roma because the solvers call it on
 tiny numpy arrays thousands of times per image: a numpy 3x3 SVD costs a few microseconds,
-a torch round trip costs more than the whole fit.
+a torch round trip costs more than the whole fit (``benchmarks/bench_roma.py``: roma's
+``rigid_points_registration`` is 3-30x slower per call and differs in the last bits, ~5e-15).
 """
 
 from __future__ import annotations

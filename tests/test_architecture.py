@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "hipose_bop"
 
 FLOORS = {
-    "atomic": 0,
+    "atomic": 0, "config_loading": 0,
     "geometry": 1, "results": 1, "detections": 1,
     "render": 2,
     "data": 3, "encoding": 3,
-    "metrics": 4, "solvers": 4, "model": 4,
+    "metrics": 4, "solvers": 4, "model": 4, "synth": 4,
     "eval": 5, "train": 5, "pipeline": 5, "tables": 5, "visualize": 5,
     "cli": 6,
 }
@@ -69,3 +70,76 @@ def test_imports_only_point_down() -> None:
             if up or sideways:
                 violations.append(f"{path.relative_to(PACKAGE.parent)} imports {module}")
     assert not violations, "imports that break the floors:\n" + "\n".join(sorted(set(violations)))
+
+
+# ------------------------------------------------------------------------ the atomic-write rule
+
+ATOMIC_MODULE = PACKAGE / "atomic.py"
+# Renames that the scan cannot tell from harmless calls, each with its reason (path -> reason).
+RENAME_ALLOWED: dict[str, str] = {}
+_RENAMES = {("os", "replace"), ("os", "rename"), ("os", "renames"), ("shutil", "move")}
+
+
+def _renames(source: str, filename: str = "<src>") -> list[str]:
+    """Lines of ``source`` that rename files outside hipose_bop.atomic: ``os.replace``/``os.rename``/
+    ``os.renames``/``shutil.move`` (called, passed on or imported by name), ``<path>.rename(...)`` and
+    ``<path>.replace(target)`` (one positional argument, no keywords: ``str.replace`` takes two,
+    ``dataclasses.replace`` and ``Config.replace`` take keywords)."""
+    found = []
+    for node in ast.walk(ast.parse(source, filename=filename)):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and (node.value.id, node.attr) in _RENAMES:
+            found.append(f"{node.lineno}: {node.value.id}.{node.attr}")
+        elif isinstance(node, ast.ImportFrom) and node.module in ("os", "shutil"):
+            found += [f"{node.lineno}: from {node.module} import {a.name}" for a in node.names
+                      if (node.module, a.name) in _RENAMES]
+        elif isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute):
+            is_os = isinstance(node.func.value, ast.Name) and node.func.value.id in ("os", "shutil")
+            if node.func.attr == "rename" and not is_os:
+                found.append(f"{node.lineno}: .rename(...)")
+            elif node.func.attr == "replace" and not is_os and len(node.args) == 1 and not node.keywords:
+                found.append(f"{node.lineno}: .replace(<target>)")
+    return found
+
+
+def test_renames_only_in_the_atomic_module() -> None:
+    violations = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = str(path.relative_to(PACKAGE.parent))
+        if path == ATOMIC_MODULE or rel in RENAME_ALLOWED:
+            continue
+        violations += [f"{rel}:{hit}" for hit in _renames(path.read_text(), rel)]
+    assert not violations, ("renames outside hipose_bop/atomic.py (use atomic_write / atomic_path / atomic_folder / "
+                            "swap_in_folder / move_into_place):\n" + "\n".join(violations))
+
+
+def test_rename_scan_catches_every_spelling() -> None:
+    bad = ("import os, shutil\nfrom os import replace\nos.replace(a, b)\nos.rename(a, b)\nshutil.move(a, b)\n"
+           "Path(a).rename(b)\ntmp.replace(final)\nf = os.replace\n")
+    assert sorted(int(hit.split(":")[0]) for hit in _renames(bad)) == [2, 3, 4, 5, 6, 7, 8]
+    fine = 'import dataclasses\ns.replace("a", "b")\ndataclasses.replace(c, x=1)\nc.replace(**kw)\n'
+    assert _renames(fine) == []
+
+
+# ------------------------------------------------------------------------ ARCHITECTURE.md agrees
+
+def _drawn_floors(text: str) -> dict[str, int]:
+    """The floor diagram of ARCHITECTURE.md (the first ``` block): lines ``<floor>  <name>[/]  ...``
+    and, under a floor, ``   <name>[/]  ...``."""
+    block = text.split("```")[1]
+    floors: dict[str, int] = {}
+    floor = None
+    for line in block.splitlines():
+        match = re.match(r"^([0-9]| )  ([a-z_]+)/?\s", line)
+        if match:
+            floor = int(match.group(1)) if match.group(1) != " " else floor
+            assert floor is not None, f"ARCHITECTURE.md: {line!r} comes before any floor number"
+            floors[match.group(2)] = floor
+    return floors
+
+
+def test_architecture_md_draws_the_floor_map() -> None:
+    drawn = _drawn_floors((PACKAGE.parent / "ARCHITECTURE.md").read_text())
+    assert drawn == FLOORS, (f"ARCHITECTURE.md and FLOORS disagree: only drawn {sorted(set(drawn) - set(FLOORS))}, "
+                             f"only in FLOORS {sorted(set(FLOORS) - set(drawn))}, floors differ for "
+                             f"{sorted(k for k in set(drawn) & set(FLOORS) if drawn[k] != FLOORS[k])}")

@@ -13,6 +13,11 @@ arguments and call library functions.
 - SIGINT / SIGTERM raise ``KeyboardInterrupt`` in the main thread, so every ``finally`` runs (temp
   files removed, worker pools torn down) and the command exits 130 / 143 with one line;
 - anything else is a bug: the traceback is printed with a hint to report it, exit 1.
+
+Imports: the modules of this package import only the standard library and ``hipose_bop.cli`` at
+their top; each command imports the library code it runs inside its own function, so that
+``hipose-bop --help`` and every command start without numpy, torch, pandas, trimesh or OpenGL
+(``tests/cli/test_startup.py`` checks it).
 """
 
 from __future__ import annotations
@@ -27,7 +32,9 @@ import threading
 import traceback
 import warnings
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import Any
 
 # Order = order in `--help`. A module missing here simply contributes nothing.
 _COMMAND_MODULES = (
@@ -103,7 +110,8 @@ class _SignalState:
 
     def __init__(self) -> None:
         self.signum = signal.SIGINT
-        self.previous: dict[int, object] = {}
+        # What signal.signal returned: a handler, SIG_DFL / SIG_IGN, or None (set outside Python).
+        self.previous: dict[int, Callable[[int, FrameType | None], Any] | int | signal.Handlers | None] = {}
         self.previous_unraisablehook = sys.unraisablehook
 
     def handler(self, signum: int, frame: object) -> None:
@@ -123,7 +131,8 @@ class _SignalState:
 
     def restore(self) -> None:
         for sig, previous in self.previous.items():
-            signal.signal(sig, previous)  # type: ignore[arg-type]
+            # None (a handler set outside Python) cannot be put back: signal.signal would raise TypeError
+            signal.signal(sig, signal.SIG_DFL if previous is None else previous)
         sys.unraisablehook = self.previous_unraisablehook
 
 

@@ -6,13 +6,16 @@ import argparse
 from pathlib import Path
 
 from hipose_bop.cli import print_json
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
 
 def _gt_coco(args: argparse.Namespace) -> int:
     from hipose_bop.data.gt_coco import GtCocoOptions, write_gt_coco
 
     options = GtCocoOptions(targets_filename=args.targets, use_all_gt=args.all_gt, bbox_type=args.bbox_type)
-    paths = write_gt_coco(args.dataset_root, args.dataset, args.split, options)
+    paths = write_gt_coco(args.datasets_root, args.dataset, args.split, options)
     for path in paths:
         print(f"wrote {path}")
     return 0
@@ -27,7 +30,7 @@ def _evaluate_coco(args: argparse.Namespace) -> int:
 
     results = Path(args.results)
     config = CocoConfig(ann_type=args.ann_type, bbox_type=args.bbox_type, targets_filename=args.targets)
-    scores = evaluate_coco(results, args.dataset_root, dataset=args.dataset, split=args.split, config=config,
+    scores = evaluate_coco(results, args.datasets_root, dataset=args.dataset, split=args.split, config=config,
                            gt_source=args.gt)
     out = Path(args.out) if args.out else results.parent / results.name.split(".")[0]
     path = write_coco_scores(scores, out)
@@ -45,7 +48,7 @@ def _compare(args: argparse.Namespace) -> int:
 
     config = CocoConfig(ann_type=args.ann_type, bbox_type=args.bbox_type, targets_filename=args.targets)
     names = args.names.split(",") if args.names else None
-    table = compare_detections(args.files, args.dataset_root, dataset=args.dataset, split=args.split,
+    table = compare_detections(args.files, args.datasets_root, dataset=args.dataset, split=args.split,
                                config=config, names=names, gt_source=args.gt)
     print(comparison_markdown(table))
     if args.json:
@@ -55,7 +58,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    add_datasets_root(p)
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
     p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
     p.add_argument("--targets", default="test_targets_bop19.json", help="targets file in the dataset folder")
@@ -68,7 +71,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("gt-coco", help="write scene_gt_coco.json per scene (BOP toolkit calc_gt_coco.py)")
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True, help="dataset name (folder under the root)")
     p.add_argument("--split", default="test")
     p.add_argument("--targets", default="test_targets_bop19.json", help="targets file: only its images are kept")

@@ -6,10 +6,13 @@ import argparse
 from pathlib import Path
 
 from hipose_bop.cli import print_json
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
 
 def _make_demo(args: argparse.Namespace) -> int:
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset, validate_demo_dataset
+    from hipose_bop.synth import DemoConfig, generate_demo_dataset, validate_demo_dataset
 
     if args.config is not None:
         config = DemoConfig.from_yaml(args.config)
@@ -24,10 +27,21 @@ def _make_demo(args: argparse.Namespace) -> int:
 
 
 def _validate(args: argparse.Namespace) -> int:
-    from hipose_bop.data.demo import validate_demo_dataset
+    from hipose_bop.data.validate import dataset_location, validate_bop_dataset
+    from hipose_bop.synth.validate import validate_demo_dataset
+    from hipose_bop.synth.writer import is_generated_demo
 
-    problems = validate_demo_dataset(args.datasets_root, args.dataset, recompute_gt_info=args.recompute,
-                                     progress=not args.quiet)
+    root, name = dataset_location(args.datasets_root, args.dataset)
+    if is_generated_demo(root / name):
+        # A dataset this package generated also gets the generator's own, stricter checks.
+        if not args.quiet:
+            print(f"{root / name}: generated demo dataset: BOP checks plus the generator's own")
+        problems = validate_demo_dataset(root, name, recompute_gt_info=args.recompute, progress=not args.quiet)
+    elif args.recompute:
+        raise ValueError(f"{root / name}: --recompute re-renders GT info as the demo generator does; it applies "
+                         "only to a generated demo dataset (dataset_info.json with its generator stamp)")
+    else:
+        problems = validate_bop_dataset(root, name, progress=not args.quiet)
     for problem in problems:
         print(f"problem: {problem}")
     print("OK" if not problems else f"{len(problems)} problem(s)")
@@ -69,7 +83,7 @@ def _inspect(args: argparse.Namespace) -> int:
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("make-demo", help="generate the embedded demo dataset (BOP layout) and validate it")
-    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    add_datasets_root(p, required=False, default=Path("datasets"))
     p.add_argument("--preset", default="default", help="size preset: tiny, default, medium, large")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", type=Path, default=None, help="a DemoConfig YAML instead of a preset")
@@ -77,15 +91,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_make_demo)
 
-    p = subparsers.add_parser("validate-dataset", help="read a generated dataset back and check every file")
-    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    p = subparsers.add_parser("validate-dataset", help="read a BOP dataset back and check every file (a generated "
+                              "demo dataset also gets the generator's own checks)")
+    add_datasets_root(p, required=False, default=Path("datasets"))
     p.add_argument("--dataset", default="demo")
-    p.add_argument("--recompute", action="store_true", help="also recompute GT info with the renderer")
+    p.add_argument("--recompute", action="store_true", help="also re-render GT info and masks (demo datasets)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_validate)
 
     p = subparsers.add_parser("gt-info", help="compute scene_gt_info.json, mask/ and mask_visib/ of a split (BOP rule)")
-    p.add_argument("--datasets-root", type=Path, required=True)
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True)
     p.add_argument("--split", default=None, help="default: the dataset's test split")
     p.add_argument("--scene-ids", type=int, nargs="*", default=None)
@@ -97,6 +112,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_gt_info)
 
     p = subparsers.add_parser("inspect", help="summarise a BOP dataset (objects, splits, scenes, images)")
-    p.add_argument("--datasets-root", type=Path, required=True)
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True)
     p.set_defaults(func=_inspect)

@@ -5,9 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from hipose_bop.cli import print_json
-from hipose_bop.detections import DetectionSummary, filter_detections, load_detections, summarize_detections
+
+if TYPE_CHECKING:
+    from hipose_bop.detections import DetectionSummary
 
 
 def summary_to_text(summary: DetectionSummary) -> str:
@@ -35,6 +38,9 @@ def summary_to_text(summary: DetectionSummary) -> str:
 
 
 def _run(args: argparse.Namespace) -> int:
+    # Lazy, as every command: hipose_bop.detections pulls numpy and pycocotools, which `--help` does not need.
+    from hipose_bop.detections import filter_detections, load_detections, summarize_detections
+
     dets = load_detections(args.file, format=args.format)
     targets = None
     if args.targets:

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
+
 
 def _add_dataset_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds <dataset>/)")
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True, help="dataset name, e.g. lmo")
 
 
@@ -52,7 +56,7 @@ def _encode(args: argparse.Namespace) -> int:
     from hipose_bop.data import BopDataset
     from hipose_bop.encoding import encode_dataset, load_encoding, write_corres_points_txt
 
-    ds = BopDataset(args.dataset_root, args.dataset)
+    ds = BopDataset(args.datasets_root, args.dataset)
     paths = encode_dataset(ds, args.obj_ids, args.bits, args.seed, progress=True,
                            model_kind=args.model_kind, force=args.force, method=args.upsample)
     for obj_id, path in paths.items():
@@ -69,7 +73,7 @@ def _import(args: argparse.Namespace) -> int:
     from hipose_bop.data import BopDataset
     from hipose_bop.encoding import import_original_encodings
 
-    ds = BopDataset(args.dataset_root, args.dataset)
+    ds = BopDataset(args.datasets_root, args.dataset)
     paths = import_original_encodings(ds, args.gt_color_dir, args.obj_ids, args.bits, args.model_kind)
     for obj_id, path in paths.items():
         print(f"obj {obj_id}: {path}")
@@ -80,7 +84,7 @@ def _code_labels(args: argparse.Namespace) -> int:
     from hipose_bop.data import BopDataset
     from hipose_bop.encoding.labels import cache_code_labels
 
-    ds = BopDataset(args.dataset_root, args.dataset)
+    ds = BopDataset(args.datasets_root, args.dataset)
     n = cache_code_labels(ds, args.split, scene_ids=args.scene_ids, force=args.force, progress=True,
                           obj_ids=args.obj_ids)
     print(f"wrote {n} code label images under {ds.path / (args.split + '_GT')}")
@@ -92,7 +96,7 @@ def _plot(args: argparse.Namespace) -> int:
     from hipose_bop.encoding import load_dataset_encoding
     from hipose_bop.encoding.figure import plot_code_levels
 
-    ds = BopDataset(args.dataset_root, args.dataset)
+    ds = BopDataset(args.datasets_root, args.dataset)
     path = plot_code_levels(load_dataset_encoding(ds, args.obj_id), args.levels, args.out)
     print(f"wrote {path}")
     return 0

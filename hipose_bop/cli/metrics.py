@@ -5,7 +5,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hipose_bop.atomic import atomic_write
 from hipose_bop.cli import print_json
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -21,7 +25,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     ensure_writable_dir(out)  # fail now, not after computing every error
     if args.task == "bop24":
         return _evaluate_bop24(args, results, out, cache)
-    scores = evaluate_bop19(results, args.dataset_root, dataset=args.dataset, split=args.split,
+    scores = evaluate_bop19(results, args.datasets_root, dataset=args.dataset, split=args.split,
                             n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device,
                             allow_non_rotation=args.allow_non_rotation)
     path = write_scores(scores, out)
@@ -34,10 +38,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         from hipose_bop.eval.literature import evaluate_literature
 
         min_score = None if args.literature_min_score < 0 else args.literature_min_score
-        lit = evaluate_literature(results, args.dataset_root, dataset=args.dataset, preset=args.literature,
+        lit = evaluate_literature(results, args.datasets_root, dataset=args.dataset, preset=args.literature,
                                   progress=not args.quiet, image_set=args.image_set, min_score=min_score,
                                   instances=args.literature_instances)
-        lit.errors.to_csv(out / "literature_errors.csv", index=False)
+        with atomic_write(out / "literature_errors.csv", "w", encoding="utf-8", newline="") as handle:
+            lit.errors.to_csv(handle, index=False)
         for title, table in (("ADD(-S)<0.1d recall", lit.add_s_recall), ("AUC ADD-S", lit.auc_adds),
                              ("AUC ADD(-S)", lit.auc_add_s)):
             cells = ", ".join(f"{o}: {v:.4f}" for o, v in table.per_object.items())
@@ -51,7 +56,7 @@ def _evaluate_bop24(args: argparse.Namespace, results: Path, out: Path, cache: P
 
     if args.literature:
         raise ValueError("evaluate --literature: only with --task bop19")
-    scores = evaluate_bop24(results, args.dataset_root, dataset=args.dataset, split=args.split,
+    scores = evaluate_bop24(results, args.datasets_root, dataset=args.dataset, split=args.split,
                             n_workers=args.workers, cache_dir=cache, progress=not args.quiet, device=args.device,
                             allow_non_rotation=args.allow_non_rotation)
     path = write_scores_bop24(scores, out)
@@ -66,7 +71,7 @@ def _evaluate_bop24(args: argparse.Namespace, results: Path, out: Path, cache: P
 def _targets(args: argparse.Namespace) -> int:
     from hipose_bop.eval.targets import write_targets
 
-    path = write_targets(args.dataset_root, args.dataset, task=args.task, split=args.split,
+    path = write_targets(args.datasets_root, args.dataset, task=args.task, split=args.split,
                          min_visib_fract=args.min_visib_fract, out=args.out)
     print(f"wrote {path}")
     return 0
@@ -102,7 +107,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("results", help="METHOD_DATASET-SPLIT.csv")
     p.add_argument("--task", choices=("bop19", "bop24"), default="bop19",
                    help="bop19: 6D localization (scores_bop19.json); bop24: 6D detection (scores_bop24.json)")
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    add_datasets_root(p)
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
     p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
     p.add_argument("--out", default=None, help="output folder (default: the CSV path without .csv)")
@@ -126,7 +131,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("targets", help="write test_targets_bop19.json / test_targets_bop24.json of a split")
     p.add_argument("--task", choices=("bop19", "bop24"), default="bop19")
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True, help="dataset name (folder under the root)")
     p.add_argument("--split", default=None, help="split folder (default: the dataset's test split)")
     p.add_argument("--min-visib-fract", type=float, default=0.1, help="GT visible fraction of a target")

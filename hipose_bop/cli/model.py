@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
+
 __all__ = ["register"]
 
 

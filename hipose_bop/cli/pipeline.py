@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
+
 
 def _run_config(args: argparse.Namespace, evaluate: bool):
     from hipose_bop.pipeline import RunConfig
@@ -50,7 +54,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     run_demo(DemoRunConfig(datasets_root=args.datasets_root, results_dir=args.results, reports_dir=args.reports,
                            dataset_preset=args.dataset_preset, train_overrides=tuple(args.train_set), seed=args.seed,
-                           n_workers=args.workers))
+                           n_workers=args.workers, network=args.network, retrain=args.retrain))
     return 0
 
 
@@ -67,7 +71,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_run_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--datasets-root", type=Path, required=True)
+    add_datasets_root(p)
     p.add_argument("--dataset", required=True)
     p.add_argument("--split", default=None, help="default: the dataset's test split")
     p.add_argument("--detections", default="bop23",
@@ -110,18 +114,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_run)
 
     p = subparsers.add_parser("demo", help="the whole toolkit end to end on the embedded demo dataset")
-    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    add_datasets_root(p, required=False, default=Path("datasets"))
     p.add_argument("--results", type=Path, default=Path("results/demo"))
     p.add_argument("--reports", type=Path, default=Path("reports"))
     p.add_argument("--dataset-preset", default="default")
     p.add_argument("--train-set", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the demo train preset")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--network", choices=("shipped", "trained"), default="shipped",
+                   help="network of the results table: the shipped demo model (hipose_bop/assets/demo_network.pt, "
+                   "default) or the short run this command trains")
+    p.add_argument("--retrain", action="store_true",
+                   help="reproduce the shipped model (its dataset and training presets; hours on a CPU), use it, "
+                   "and compare its weights with the shipped ones")
     p.set_defaults(func=_demo)
 
     p = subparsers.add_parser("reproduce-tables", help="re-run the declared runs and regenerate every paper table")
     p.add_argument("--runs", type=Path, default=Path("benchmarks/runs.yaml"))
-    p.add_argument("--datasets-root", type=Path, default=Path("datasets"))
+    add_datasets_root(p, required=False, default=Path("datasets"))
     p.add_argument("--results", type=Path, default=Path("results"))
     p.add_argument("--reports", type=Path, default=Path("reports"))
     p.add_argument("--check-real", action="store_true",

@@ -5,10 +5,15 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
+
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
 
 def _add_dataset_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--datasets-root", required=True, help="BOP datasets root that holds <dataset>/")
+    add_datasets_root(parser)
     parser.add_argument("--dataset", required=True, help="dataset name, e.g. lmo or demo")
     parser.add_argument("--split", default="test", help="split with GT (default: test)")
     parser.add_argument("--preset", default="paper_lmo",
@@ -97,10 +102,10 @@ def _solver_study(args: argparse.Namespace) -> int:
                                                        args.encode_missing, args.seed)
     network = study.run_solver_study(predictions, solver_objects, args.variants, n_boot=args.n_boot, seed=args.seed)
     out = Path(args.out)
-    report: dict[str, object] = {"predictions": str(args.predictions), "dataset": str(dataset.path),
-                                 "split": args.split, "network": study.study_to_dict(network),
-                                 "error_statistics": error_stats.measure_error_statistics(predictions,
-                                                                                           sim_objects).to_dict()}
+    report: dict[str, Any] = {"predictions": str(args.predictions), "dataset": str(dataset.path),
+                              "split": args.split, "network": study.study_to_dict(network),
+                              "error_statistics": error_stats.measure_error_statistics(predictions,
+                                                                                        sim_objects).to_dict()}
     extra = {}
     if args.fit_predictions is not None:
         fit_split = args.fit_split or args.split
@@ -148,7 +153,7 @@ def _solver_study(args: argparse.Namespace) -> int:
         handle.write(markdown)
     print(markdown)
     if "fit" in report:
-        gaps = report["fit"]["gaps"]  # type: ignore[index]
+        gaps = report["fit"]["gaps"]
         print(f"fitted simulator vs network: max |gap| {gaps['max_abs_gap_pts']:.2f} points "
               f"({'within' if gaps['within'] else 'NOT within'} {gaps['tolerance_pts']})")
     print(f"wrote {out / 'solver_study.json'}, {out / 'solver_study.md'}")
@@ -190,7 +195,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "writes solver_study.json and solver_study.md.",
     )
     st.add_argument("--predictions", type=Path, required=True, help="output folder of `hipose-bop predict` (or .npz)")
-    st.add_argument("--datasets-root", type=Path, required=True)
+    add_datasets_root(st)
     st.add_argument("--dataset", required=True)
     st.add_argument("--split", default="test", help="split of --predictions (default test)")
     st.add_argument("--out", type=Path, required=True, help="output folder")

@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
+
 
 def _run(args: argparse.Namespace) -> int:
     # Imported here so other subcommands do not pay for matplotlib.

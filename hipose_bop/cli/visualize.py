@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hipose_bop.cli.options import add_datasets_root
+
+# Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
+
 
 def _visualize(args: argparse.Namespace) -> int:
     from hipose_bop.visualize import VisualizeConfig, visualize_results
@@ -12,7 +16,7 @@ def _visualize(args: argparse.Namespace) -> int:
     obj_ids = tuple(int(v) for v in args.obj_id.split(",")) if args.obj_id else None
     config = VisualizeConfig(obj_ids=obj_ids, worst=args.worst, max_images=args.max_images,
                              depth_range_mm=args.depth_range_mm)
-    path, rows = visualize_results(args.results, args.dataset_root, Path(args.out), dataset=args.dataset,
+    path, rows = visualize_results(args.results, args.datasets_root, Path(args.out), dataset=args.dataset,
                                    split=args.split, config=config, n_workers=args.workers,
                                    cache_dir=args.cache_dir, progress=not args.quiet)
     n_est = sum(len(r.estimates) for r in rows)
@@ -26,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("visualize", help="pictures of pose estimates (contours, depth difference) and an "
                               "HTML gallery")
     p.add_argument("results", help="METHOD_DATASET-SPLIT.csv (BOP'19 results)")
-    p.add_argument("--dataset-root", required=True, help="BOP datasets root (holds DATASET/)")
+    add_datasets_root(p)
     p.add_argument("--out", required=True, help="output folder (index.html, images/, errors/)")
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
     p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")

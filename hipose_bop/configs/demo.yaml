@@ -1,4 +1,4 @@
-# Demo preset: trains on the generated demo dataset (datasets/demo, `hipose_bop.data.demo`) on
+# Demo preset: trains on the generated demo dataset (datasets/demo, `hipose_bop.synth`) on
 # 2 CPU cores in about 10 minutes. One reduced network (network preset `demo`: ConvNeXt-atto,
 # narrow decoder and point branch) for all demo objects, from scratch (no pretrained weights can
 # be downloaded), smaller crops (128 px, 1024 points), lighter colour augmentation (p 0.5), no

@@ -1,4 +1,4 @@
-# Demo dataset for a small study (hipose_bop.data.demo.DemoConfig.from_yaml).
+# Demo dataset for a small study (hipose_bop.synth.DemoConfig.from_yaml).
 # `preset` picks the base (tiny | default | medium | large); every other key overrides a
 # DemoConfig field (lengths in mm, angles in degrees). Ranges are [min, max].
 preset: medium

@@ -1,5 +1,6 @@
-"""BOP dataset layer: reader, dataset parameters, file I/O (GT-info and the demo generator live in
-``hipose_bop.data.gt_info`` and ``hipose_bop.data.demo``, imported on demand because they render)."""
+"""BOP dataset layer: reader, dataset parameters, file I/O. GT-info (``hipose_bop.data.gt_info``, it
+renders) and the general dataset validator (``hipose_bop.data.validate``) are imported on demand; the
+synthetic demo generator is a floor above, in ``hipose_bop.synth``."""
 
 from hipose_bop.data.bop import (
     BopDataset,

@@ -10,12 +10,14 @@ Malformed input raises :class:`BopFormatError` naming the file, the key and the 
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
+from plyfile import PlyData
 
 from hipose_bop.data.io import BopFormatError, load_depth_png, load_image, load_json
 from hipose_bop.data.params import (
@@ -155,6 +157,12 @@ def _numbers(path: Path, key: str, value: Any, count: int) -> NDArray[np.float64
     return array
 
 
+def _box(path: Path, key: str, value: Any) -> tuple[int, int, int, int]:
+    """A BOP box [x, y, w, h] (4 finite numbers, truncated to int)."""
+    x, y, w, h = (int(v) for v in _numbers(path, key, value, 4))
+    return x, y, w, h
+
+
 def _require(path: Path, record: Any, key: str, where: str) -> Any:
     if not isinstance(record, dict) or key not in record:
         raise BopFormatError(f"{path}: {where} is missing key '{key}'")
@@ -187,8 +195,6 @@ def parse_model_info(path: Path, obj_id: int, record: dict[str, Any]) -> ModelIn
 
 def _ply_vertex_normals(path: Path) -> NDArray[np.float64] | None:
     # trimesh recomputes normals; the file's own (BOP models ship them) are read with plyfile.
-    from plyfile import PlyData
-
     vertex = PlyData.read(str(path))["vertex"]
     names = vertex.data.dtype.names or ()
     if not {"nx", "ny", "nz"} <= set(names):
@@ -198,13 +204,13 @@ def _ply_vertex_normals(path: Path) -> NDArray[np.float64] | None:
 
 def load_mesh(path: str | Path) -> Mesh:
     """Load a BOP PLY (or any mesh trimesh reads) without reordering or merging vertices."""
-    import trimesh
+    import trimesh  # lazy: heavy (~2 s); evaluation workers read BOP PLYs with load_mesh_geometry, without it
 
     path = Path(path)
     if not path.is_file():
         raise BopFormatError(f"{path}: model file not found")
     try:
-        mesh = trimesh.load(path, process=False, force="mesh")
+        mesh = cast("trimesh.Trimesh", trimesh.load(path, process=False, force="mesh"))  # force="mesh": a Trimesh
     except Exception as error:
         raise BopFormatError(f"{path}: cannot read mesh ({error})") from error
     if len(mesh.faces) == 0:
@@ -292,7 +298,7 @@ def load_mesh_geometry(path: str | Path) -> Mesh:
 class BopDataset:
     """One BOP dataset under a datasets root: ``BopDataset(root, "lmo")`` reads ``root/lmo``."""
 
-    def __init__(self, root: str | Path, name: str) -> None:
+    def __init__(self, root: str | os.PathLike[str], name: str) -> None:
         self.root = Path(root)
         self.name = name
         self.path = self.root / name
@@ -412,10 +418,8 @@ class BopDataset:
                 "bbox_obj", "bbox_visib", "px_count_all", "px_count_valid", "px_count_visib", "visib_fract")}
             out.append(
                 GtInfo(
-                    bbox_obj=tuple(int(v) for v in _numbers(path, f"{im_id}/{idx}/bbox_obj", fields["bbox_obj"], 4)),
-                    bbox_visib=tuple(
-                        int(v) for v in _numbers(path, f"{im_id}/{idx}/bbox_visib", fields["bbox_visib"], 4)
-                    ),
+                    bbox_obj=_box(path, f"{im_id}/{idx}/bbox_obj", fields["bbox_obj"]),
+                    bbox_visib=_box(path, f"{im_id}/{idx}/bbox_visib", fields["bbox_visib"]),
                     px_count_all=int(fields["px_count_all"]),
                     px_count_valid=int(fields["px_count_valid"]),
                     px_count_visib=int(fields["px_count_visib"]),

@@ -24,7 +24,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from tqdm import tqdm
 
+from hipose_bop.atomic import move_into_place, swap_in_folder
 from hipose_bop.data.bop import BopDataset, GtInfo, GtInstance
 from hipose_bop.data.io import BopFormatError, atomic_write, save_json_atomic, save_png_atomic
 
@@ -131,7 +133,10 @@ def _silhouette_inside_image(
     return bool(u.min() >= 0 and v.min() >= 0 and u.max() <= width and v.max() <= height)
 
 
-def _validate_image_inputs(K: ArrayLike, depth_mm: ArrayLike, im_size: tuple[int, int], delta_mm: float) -> tuple:
+def _validate_image_inputs(
+    K: ArrayLike, depth_mm: ArrayLike, im_size: tuple[int, int], delta_mm: float
+) -> tuple[NDArray[np.float64], NDArray[Any], int, int]:
+    """(K (3, 3) float64, depth (H, W), W, H) checked; ValueError naming the bad input."""
     K = np.asarray(K, dtype=np.float64)
     if K.shape != (3, 3) or not np.all(np.isfinite(K)):
         raise ValueError(f"compute_gt_info_for_image: K must be a finite (3, 3) matrix; got {K.shape}")
@@ -174,16 +179,16 @@ def compute_gt_info_for_image(
     be truncated, and on the large canvas otherwise: 9x fewer pixels for most objects, the same masks
     and counts (the rendered depth differs only by float32 rounding, ~1e-3 mm).
     """
-    K, depth, width, height = _validate_image_inputs(K, depth_mm, im_size, delta_mm)
+    K_cam, depth, width, height = _validate_image_inputs(K, depth_mm, im_size, delta_mm)
     if large_canvas not in ("auto", "always"):
         raise ValueError(
             f"compute_gt_info_for_image: large_canvas must be 'auto' or 'always'; got {large_canvas!r}"
         )
     models = {} if models is None else models
-    K_large = K.copy()
+    K_large = K_cam.copy()
     K_large[0, 2] += width  # principal point shifted by (W, H) on the 3W x 3H canvas, as calc_gt_info.py
     K_large[1, 2] += height
-    dist_test = depth_to_dist_mm(depth, K)
+    dist_test = depth_to_dist_mm(depth, K_cam)
     results: list[GtInfoResult | None] = []
     for gt_idx, gt in enumerate(gt_instances):
         if not renderer.has_object(gt.obj_id):
@@ -192,8 +197,8 @@ def compute_gt_info_for_image(
                 continue
             renderer.add_mesh(gt.obj_id, models[gt.obj_id])
         corners = renderer.bbox_corners_mm(gt.obj_id)
-        if large_canvas == "auto" and _silhouette_inside_image(corners, gt.R, gt.t_mm, K, width, height):
-            depth_gt = renderer.render_depth(gt.obj_id, gt.R, gt.t_mm, K, im_size=(width, height))
+        if large_canvas == "auto" and _silhouette_inside_image(corners, gt.R, gt.t_mm, K_cam, width, height):
+            depth_gt = renderer.render_depth(gt.obj_id, gt.R, gt.t_mm, K_cam, im_size=(width, height))
             mask_large, offset = depth_gt > 0, (0, 0)
         else:
             depth_large = renderer.render_depth(
@@ -201,7 +206,7 @@ def compute_gt_info_for_image(
             )
             depth_gt = depth_large[height : 2 * height, width : 2 * width]
             mask_large, offset = depth_large > 0, (width, height)
-        dist_gt = depth_to_dist_mm(depth_gt, K)
+        dist_gt = depth_to_dist_mm(depth_gt, K_cam)
         mask_visib = estimate_visib_mask_gt(dist_test, dist_gt, delta_mm, visib_mode)
         mask = dist_gt > 0
         px_all = int(mask_large.sum())
@@ -249,9 +254,7 @@ def compute_gt_info_for_split(
     ``renderer`` (optional) is reused instead of creating one; ``large_canvas`` is passed to
     :func:`compute_gt_info_for_image`. Returns {scene_id: {im_id: [GtInfo, ...]}}.
     """
-    from tqdm import tqdm
-
-    from hipose_bop.render import Renderer
+    from hipose_bop.render import Renderer  # lazy: the OpenGL/EGL stack loads only where something is rendered
 
     scenes = list(dataset.scene_ids(split)) if scene_ids is None else [int(s) for s in scene_ids]
     work = [(s, im) for s in scenes for im in dataset.image_ids(split, s)]
@@ -348,16 +351,13 @@ class _SceneStage:
 def _roll_forward(scene_dir: Path, tag: str) -> None:
     """Move the outputs staged under ``tag`` into place; safe to repeat after a crash at any point."""
     for name in _OUTPUTS:
-        staged, final, old = scene_dir / f".{name}.{tag}", scene_dir / name, scene_dir / f".{name}.old-{tag}"
-        if staged.is_dir():
-            if final.exists():
-                shutil.rmtree(old, ignore_errors=True)
-                os.replace(final, old)
-            os.replace(staged, final)
+        staged = scene_dir / f".{name}.{tag}"
+        if staged.is_dir():  # the old folder goes aside, the stage in, the old one away
+            swap_in_folder(staged, scene_dir / name, aside=scene_dir / f".{name}.old-{tag}")
     staged_json = scene_dir / f".scene_gt_info.json.{tag}"
     if staged_json.is_file():
-        os.replace(staged_json, scene_dir / "scene_gt_info.json")
-    for name in _OUTPUTS:
+        move_into_place(staged_json, scene_dir / "scene_gt_info.json")
+    for name in _OUTPUTS:  # an aside left by a crash between the two renames of a swap
         shutil.rmtree(scene_dir / f".{name}.old-{tag}", ignore_errors=True)
     (scene_dir / _JOURNAL).unlink(missing_ok=True)
 

@@ -1,8 +1,9 @@
 """File I/O for BOP datasets: JSON in the BOP toolkit's layout, 16-bit depth PNGs, atomic writes.
 
-Every writer goes through :func:`atomic_write` (temp file in the same folder + ``os.replace``) so an
-interrupted job never leaves a half-written file behind; the file gets the mode any file the user
-creates gets (0666 minus the umask), not mkstemp's 0600.
+Every writer goes through :mod:`hipose_bop.atomic` (temp file in the same folder + rename, cleanup on
+failure) so an interrupted job never leaves a half-written file behind; the file gets the mode any
+file the user creates gets (0666 minus the umask), not mkstemp's 0600. ``atomic_write`` and
+``default_file_mode`` are re-exported here for the modules that import them from the data layer.
 
 Readers (:func:`read_bytes`, :func:`read_text`, :func:`load_json`, :func:`load_image`) are the one
 layer that turns every way a file can be unreadable (missing, a folder, no permission, truncated or
@@ -24,10 +25,11 @@ import zlib
 from pathlib import Path
 from typing import Any
 
+import imageio.v2 as imageio
 import numpy as np
 from numpy.typing import NDArray
 
-from hipose_bop.atomic import atomic_write, default_file_mode
+from hipose_bop.atomic import atomic_write, default_file_mode, write_png_atomic, write_text_atomic
 
 __all__ = [
     "BopFormatError",
@@ -215,14 +217,11 @@ def save_json_atomic(path: str | os.PathLike[str], content: Any, nonfinite: str 
         text = "[\n" + ",\n".join(lines) + "\n]" if lines else "[]"
     else:
         text = dump(content, "")
-    with atomic_write(path) as handle:
-        handle.write(text)
+    write_text_atomic(path, text, newline=None)
 
 
 def load_image(path: str | os.PathLike[str]) -> NDArray[Any]:
     """Load an image as stored (uint8 RGB (H,W,3), gray (H,W), or uint16 (H,W))."""
-    import imageio.v2 as imageio
-
     path = _check_file(Path(path), "image file")
     try:
         return np.asarray(imageio.imread(path))
@@ -248,16 +247,11 @@ def save_depth_png_atomic(path: str | os.PathLike[str], depth_mm: NDArray[Any], 
 
 
 def save_png_atomic(path: str | os.PathLike[str], image: NDArray[Any]) -> None:
-    """Save uint8/uint16 (H,W) or uint8 (H,W,3) as PNG, atomically."""
-    import imageio.v2 as imageio
-
-    with atomic_write(path, "wb") as handle:
-        imageio.imwrite(handle, np.asarray(image), format="png")
+    """Save uint8/uint16 (H,W) or uint8 (H,W,3) as PNG, atomically (:func:`hipose_bop.atomic.write_png_atomic`)."""
+    write_png_atomic(path, image)
 
 
 def save_jpg_atomic(path: str | os.PathLike[str], image: NDArray[np.uint8], quality: int = 95) -> None:
     """Save uint8 (H,W,3) RGB as JPEG (BOP PBR images are JPEG), atomically."""
-    import imageio.v2 as imageio
-
     with atomic_write(path, "wb") as handle:
         imageio.imwrite(handle, np.asarray(image), format="jpeg", quality=quality)

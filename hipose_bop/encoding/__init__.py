@@ -1,6 +1,6 @@
 """Hierarchical binary surface encoding (HiPose §3.1, docs/method.md §2-3): mesh upsampling, balanced
 hierarchical 2-means codes, per-code correspondence points, the persisted ``models_codes/`` files,
-and per-pixel / per-point code labels. Region tables live in ``hipose_bop.encoding.tables``
+and per-pixel / per-point code labels. Region tables live in ``hipose_bop.encoding.regions``
 (imported directly by the solvers)."""
 
 from hipose_bop.encoding.figure import plot_code_levels

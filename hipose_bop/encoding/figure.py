@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.data.io import atomic_write
+from hipose_bop.encoding.labels import encoding_to_renderer
 from hipose_bop.encoding.surface import SurfaceEncoding
 
 __all__ = ["plot_code_levels", "look_at_pose"]
@@ -51,8 +52,7 @@ def _palette(n: int, seed: int) -> NDArray[np.float64]:
 
 
 def _render_views(encoding: SurfaceEncoding, size_px: int) -> list[tuple[NDArray[np.int64], NDArray[np.float64]]]:
-    from hipose_bop.encoding.labels import encoding_to_renderer
-    from hipose_bop.render import Renderer
+    from hipose_bop.render import Renderer  # lazy: the OpenGL/EGL stack loads only where something is rendered
 
     xyz = encoding.vertices_mm
     centre = (xyz.max(0) + xyz.min(0)) / 2
@@ -68,7 +68,9 @@ def _render_views(encoding: SurfaceEncoding, size_px: int) -> list[tuple[NDArray
         for direction in _VIEWS:
             R, t = look_at_pose(centre, direction, distance)
             face_ids = renderer.render_face_ids(key, R, t, K)
-            shade = renderer.render([(key + 1, R, t)], K, modes=("rgb",)).rgb[..., 0] / 255.0
+            rgb = renderer.render([(key + 1, R, t)], K, modes=("rgb",)).rgb
+            assert rgb is not None  # the "rgb" mode was asked for
+            shade = rgb[..., 0] / 255.0
             out.append((face_ids, shade))
     return out
 
@@ -81,7 +83,7 @@ def plot_code_levels(
     seed: int = 0,
 ) -> Path:
     """Save a PNG: one column per level (two opposite views), sub-surfaces of that level coloured."""
-    import matplotlib
+    import matplotlib  # lazy: heavy (~1 s with pyplot), only for this figure
 
     matplotlib.use("Agg")  # headless; no display on servers
     import matplotlib.pyplot as plt

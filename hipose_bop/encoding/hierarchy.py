@@ -25,7 +25,8 @@ __all__ = ["vertices_to_codes", "segment_kmeans2"]
 def _segment_sum(values: NDArray[np.float64], seg: NDArray[np.int64], n_seg: int) -> NDArray[np.float64]:
     """Sum of values (N,) or (N, C) per segment id -> (n_seg,) or (n_seg, C)."""
     if values.ndim == 1:
-        return np.bincount(seg, weights=values, minlength=n_seg)
+        # weighted bincount returns float64 (numpy's stubs type it as intp)
+        return np.bincount(seg, weights=values, minlength=n_seg).astype(np.float64, copy=False)
     return np.stack([np.bincount(seg, weights=values[:, c], minlength=n_seg) for c in range(values.shape[1])], 1)
 
 

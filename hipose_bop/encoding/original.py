@@ -13,9 +13,12 @@ from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
+from typing import cast
 
 import numpy as np
+import trimesh
 from numpy.typing import ArrayLike, NDArray
+from plyfile import PlyData
 from tqdm.auto import tqdm
 
 from hipose_bop.data.bop import BopDataset
@@ -94,9 +97,7 @@ def write_gt_color_ply(path: str | Path, encoding: SurfaceEncoding, binary: bool
 
 def _ply_arrays(path: Path) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64] | None]:
     """Vertices, faces and packed 0xBBGGRR-ordered codes (or None without colours) of a PLY."""
-    import trimesh
-
-    mesh = trimesh.load(path, process=False, force="mesh")
+    mesh = cast(trimesh.Trimesh, trimesh.load(path, process=False, force="mesh"))  # force="mesh": a Trimesh
     v = np.asarray(mesh.vertices, dtype=np.float64)
     f = np.asarray(mesh.faces, dtype=np.int64)
     visual = getattr(mesh, "visual", None)
@@ -108,8 +109,6 @@ def _ply_arrays(path: Path) -> tuple[NDArray[np.float64], NDArray[np.int64], NDA
 
 def _ply_packed_rgb(path: Path) -> NDArray[np.int64]:
     """Codes from a PCL-style packed ``rgb`` vertex property (0x00RRGGBB in a float/uint32)."""
-    from plyfile import PlyData
-
     vert = PlyData.read(str(path))["vertex"].data
     if "rgb" not in (vert.dtype.names or ()):
         raise EncodingFileError(f"{path}: vertex element needs red green blue (or a packed rgb) colours")

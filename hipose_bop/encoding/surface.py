@@ -149,7 +149,8 @@ def save_encoding(path: str | Path, encoding: SurfaceEncoding) -> Path:
         "source_kind": np.str_(encoding.source_kind),
     }
     with atomic_write(path, "wb") as handle:
-        np.savez_compressed(handle, **arrays)
+        # numpy's stub reads **arrays as possibly holding allow_pickle: bool; no key here is that name
+        np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
     return path
 
 

@@ -12,6 +12,7 @@ Stage 2 (:func:`score_error_tables`, instant): GT validity by visibility ranking
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import hashlib
 import json
 import multiprocessing as mp
@@ -24,17 +25,19 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from tqdm import tqdm
 
 from hipose_bop import __version__
+from hipose_bop.atomic import atomic_folder, atomic_path, remove_stale_temps
 from hipose_bop.data import BopDataset
-from hipose_bop.data.bop import load_mesh_geometry
-from hipose_bop.data.io import BopFormatError, dumps_strict, ensure_writable_dir
-from hipose_bop.metrics.batch import mspd_batch, mssd_batch, resolve_device
+from hipose_bop.data.bop import Mesh, load_mesh_geometry
+from hipose_bop.data.gt_info import compute_gt_info_for_image
+from hipose_bop.data.io import BopFormatError, dumps_strict, ensure_writable_dir, save_json_atomic
+from hipose_bop.metrics.batch import metric_backend_device, mspd_batch, mssd_batch
 from hipose_bop.metrics.pose_error import PointModel, mspd, mssd, overlapping_sphere_projections, vsd_from_depths
 from hipose_bop.metrics.symmetry import get_symmetry_transformations, symmetries_to_arrays
 from hipose_bop.results import PoseEstimate, estimates_to_image_times, load_bop19_csv, parse_result_filename
@@ -127,7 +130,7 @@ class Scores:
 def default_renderer_factory(width: int, height: int) -> Any:
     """hipose_bop.render.Renderer(width, height) (imported lazily: it opens a GL context)."""
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-    from hipose_bop.render import Renderer
+    from hipose_bop.render import Renderer  # here: after the platform is set, and only where a GL context is needed
 
     return Renderer(width, height)
 
@@ -163,9 +166,6 @@ class _WorkerSetup:
     compute_vsd: bool = True  # False for BOP24 (MSSD and MSPD only): VSD columns NaN, nothing rendered
 
 
-_STATE: dict[str, Any] = {}
-
-
 @contextlib.contextmanager
 def _sigint_ignored_in_children() -> Iterator[None]:
     """Spawn workers with SIGINT blocked from their first instruction (the mask survives fork and exec;
@@ -179,7 +179,7 @@ def _sigint_ignored_in_children() -> Iterator[None]:
     the worker die with ``EOFError``. So SIGINT and SIGTERM are also only recorded here and raised
     again when the spawning is done (the multiprocessing resource tracker is spawned the same way)."""
     deferred: list[int] = []
-    previous: dict[int, Any] = {}
+    previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():  # handlers can only be set from there
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda signum, _frame: deferred.append(signum))
@@ -199,8 +199,6 @@ def _die_with_parent() -> None:
     group) and, on Linux, get SIGTERM when the parent dies, so a killed evaluation leaves no orphan."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
         if os.getppid() == 1:  # the parent died before prctl
@@ -209,171 +207,185 @@ def _die_with_parent() -> None:
         pass
 
 
-def _worker_init(setup: _WorkerSetup) -> None:
-    _STATE.clear()
-    _STATE["setup"] = setup
-    _STATE["ds"] = BopDataset(setup.root, setup.dataset)
-    _STATE["models"] = {}
-    _STATE["renderer"] = None
-    _STATE["cpu_renderer"] = None
+@dataclass
+class _EvalModel:
+    """One object's eval model as the error stage needs it."""
+
+    mesh: Mesh  # vertices_mm (N, 3) and faces (F, 3) only (load_mesh_geometry)
+    points: PointModel  # the vertices, indexed for the MSSD / MSPD nearest-point queries
+    syms: tuple[NDArray[np.float64], NDArray[np.float64]]  # symmetries: R (S, 3, 3), t (S, 3) mm
+    diameter: float  # mm
 
 
-def _model(obj_id: int) -> dict[str, Any]:
-    models = _STATE["models"]
-    if obj_id not in models:
-        ds: BopDataset = _STATE["ds"]
-        setup: _WorkerSetup = _STATE["setup"]
-        info = ds.models_info("eval")
-        if obj_id not in info:
-            raise ValueError(f"{ds.models_dir('eval') / 'models_info.json'}: no entry for target object {obj_id}")
-        mesh = load_mesh_geometry(ds.model_path(obj_id, "eval"))  # vertices + faces: no trimesh, no normals
-        syms = symmetries_to_arrays(get_symmetry_transformations(info[obj_id], setup.config.max_sym_disc_step))
-        models[obj_id] = {
-            "mesh": mesh,
-            "points": PointModel.from_points(mesh.vertices_mm),
-            "syms": syms,
-            "diameter": float(info[obj_id].diameter_mm),
-        }
-    return models[obj_id]
+class _ImageWorker:
+    """Per-process state of the error stage: the setup, the dataset, the eval models and renderers
+    made on first use, and the target instance counts. A spawned pool worker holds one in
+    ``_POOL_WORKER`` (set by :func:`_pool_init`); the in-process path makes its own."""
 
+    def __init__(self, setup: _WorkerSetup, inst_counts: dict[tuple[int, int], dict[int, int]] | None = None) -> None:
+        self.setup = setup
+        self.ds = BopDataset(setup.root, setup.dataset)
+        self.inst_counts: dict[tuple[int, int], dict[int, int]] = inst_counts or {}
+        self.models: dict[int, _EvalModel] = {}
+        self.renderer: Any = None  # the custom factory's or the GL renderer, made on first use
+        self.renderer_objs: set[int] = set()
+        self.cpu_renderer: Any = None  # CpuDepthRenderer, remade when the image size changes
 
-def _renderer(width: int, height: int, obj_id: int) -> Any:
-    setup: _WorkerSetup = _STATE["setup"]
-    if _STATE["renderer"] is None:
-        factory = setup.renderer_factory or default_renderer_factory
-        _STATE["renderer"] = factory(width, height)
-        _STATE["renderer_objs"] = set()
-    renderer = _STATE["renderer"]
-    if obj_id not in _STATE["renderer_objs"]:
-        mesh = _model(obj_id)["mesh"]
-        renderer.add_object(obj_id, mesh.vertices_mm, mesh.faces)
-        _STATE["renderer_objs"].add(obj_id)
-    return renderer
+    def model(self, obj_id: int) -> _EvalModel:
+        if obj_id not in self.models:
+            ds = self.ds
+            info = ds.models_info("eval")
+            if obj_id not in info:
+                raise ValueError(f"{ds.models_dir('eval') / 'models_info.json'}: no entry for target object {obj_id}")
+            mesh = load_mesh_geometry(ds.model_path(obj_id, "eval"))  # vertices + faces: no trimesh, no normals
+            syms = symmetries_to_arrays(get_symmetry_transformations(info[obj_id], self.setup.config.max_sym_disc_step))
+            self.models[obj_id] = _EvalModel(mesh=mesh, points=PointModel.from_points(mesh.vertices_mm), syms=syms,
+                                             diameter=float(info[obj_id].diameter_mm))
+        return self.models[obj_id]
+
+    def gl_renderer(self, width: int, height: int, obj_id: int) -> Any:
+        """The custom factory's renderer or the GL renderer, with ``obj_id`` loaded."""
+        if self.renderer is None:
+            factory = self.setup.renderer_factory or default_renderer_factory
+            self.renderer = factory(width, height)
+            self.renderer_objs = set()
+        if obj_id not in self.renderer_objs:
+            mesh = self.model(obj_id).mesh
+            self.renderer.add_object(obj_id, mesh.vertices_mm, mesh.faces)
+            self.renderer_objs.add(obj_id)
+        return self.renderer
+
+    def vsd_renderer(self, width: int, height: int, obj_id: int) -> Any:
+        """Depth renderer for VSD: the custom factory's, the GL renderer or the CPU rasteriser."""
+        setup = self.setup
+        if setup.renderer_factory is not None or setup.config.vsd_renderer == "gl":
+            return self.gl_renderer(width, height, obj_id)
+        cpu = self.cpu_renderer
+        if cpu is None or (cpu.width, cpu.height) != (width, height):
+            from hipose_bop.render import CpuDepthRenderer  # lazy: numba kernels load only where VSD is computed
+
+            # 8 subpixel bits: the silhouettes of the toolkit's vispy renderer (llvmpipe / GPUs snap vertices).
+            cpu = self.cpu_renderer = CpuDepthRenderer(width, height, fallback=_LazyGlDepth(self, width, height),
+                                                       subpixel_bits=8)
+        if not cpu.has_object(obj_id):
+            mesh = self.model(obj_id).mesh
+            cpu.add_object(obj_id, mesh.vertices_mm, mesh.faces)
+        return cpu
+
+    def image_errors(self, job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        """Error rows and GT rows of one image."""
+        ds, setup = self.ds, self.setup
+        cfg = setup.config
+        camera = ds.camera(setup.split, job.scene_id, job.im_id)
+        K = camera.K
+        gts = ds.gt(setup.split, job.scene_id, job.im_id)
+        depth_test: NDArray | None = None
+        n_taus = len(cfg.vsd_taus)
+        rows: list[dict[str, Any]] = []
+        for group in job.groups:
+            model = self.model(group.obj_id)
+            diameter = model.diameter
+            gt_ids = [i for i, g in enumerate(gts) if g.obj_id == group.obj_id]
+            gt_depth_cache: dict[int, NDArray] = {}
+            for e in range(len(group.est_ids)):
+                R_e, t_e = group.R[e], group.t[e]
+                est_depth: NDArray | None = None
+                for gt_id in gt_ids:
+                    gt = gts[gt_id]
+                    row: dict[str, Any] = {
+                        "scene_id": job.scene_id, "im_id": job.im_id, "obj_id": group.obj_id,
+                        "est_id": group.est_ids[e], "gt_id": gt_id, "score": group.scores[e],
+                    }
+                    # VSD shortcut: spheres of radius d/2 whose projections cannot overlap -> error 1.
+                    if not setup.compute_vsd:
+                        errs = [float("nan")] * n_taus
+                    elif overlapping_sphere_projections(0.5 * diameter, t_e, gt.t_mm):
+                        if depth_test is None:
+                            depth_test = ds.depth_mm(setup.split, job.scene_id, job.im_id)
+                        renderer = self.vsd_renderer(camera.width, camera.height, group.obj_id)
+                        if est_depth is None:
+                            est_depth = renderer.render_depth(group.obj_id, R_e, t_e, K)
+                        if gt_id not in gt_depth_cache:
+                            gt_depth_cache[gt_id] = renderer.render_depth(group.obj_id, gt.R, gt.t_mm, K)
+                        errs = vsd_from_depths(est_depth, gt_depth_cache[gt_id], depth_test, K, setup.delta_mm,
+                                               cfg.vsd_taus, cfg.vsd_normalized_by_diameter, diameter, cfg.vsd_cost)
+                    else:
+                        errs = [1.0] * n_taus
+                    for k, value in enumerate(errs):
+                        row[f"vsd_{k}"] = value
+                    # MSSD shortcut: translation error >= diameter -> inf. MSPD has none.
+                    if np.linalg.norm(t_e - gt.t_mm) >= diameter:
+                        row["mssd_mm"] = float("inf")
+                    else:
+                        row["mssd_mm"] = _mssd(R_e, t_e, gt.R, gt.t_mm, model, setup.device)
+                    row["mspd_px"] = _mspd(R_e, t_e, gt.R, gt.t_mm, K, model, setup.device)
+                    rows.append(row)
+        gt_rows = self.gt_rows(job, gts, camera, K)
+        return rows, gt_rows
+
+    def gt_rows(self, job: _ImageJob, gts: Sequence[Any], camera: Any, K: NDArray) -> list[dict[str, Any]]:
+        """GT records with visibility fractions where the ranking needs them (more instances than
+        inst_count); taken from scene_gt_info.json when present, otherwise computed like calc_gt_info."""
+        ds, setup = self.ds, self.setup
+        counts: dict[int, int] = self.inst_counts.get((job.scene_id, job.im_id), {})
+        obj_ids = [g.obj_id for g in gts]
+        need = any(obj_ids.count(o) > c for o, c in counts.items())
+        visib: list[float] = [float("nan")] * len(gts)
+        if need:
+            if ds.has_gt_info(setup.split, job.scene_id):
+                visib = [info.visib_fract for info in ds.gt_info(setup.split, job.scene_id, job.im_id)]
+            else:
+                depth = ds.depth_mm(setup.split, job.scene_id, job.im_id)
+                renderer = self.gl_renderer(camera.width, camera.height, next(iter(counts)))
+                models = {o: self.model(o).mesh for o in counts}
+                infos = compute_gt_info_for_image(renderer, models, gts, K, depth, (camera.width, camera.height))
+                # Non-target objects may lack a model; they are never valid, so 0 keeps the ranking.
+                visib = [0.0 if r is None else r.info.visib_fract for r in infos]
+        return [
+            {"scene_id": job.scene_id, "im_id": job.im_id, "gt_id": i, "obj_id": o, "visib_fract": visib[i]}
+            for i, o in enumerate(obj_ids)
+        ]
 
 
 class _LazyGlDepth:
     """The worker's GL renderer, opened only when the CPU rasteriser hands a pose over."""
 
-    def __init__(self, width: int, height: int) -> None:
-        self.width, self.height = width, height
+    def __init__(self, worker: _ImageWorker, width: int, height: int) -> None:
+        self.worker, self.width, self.height = worker, width, height
 
     def render_depth(self, obj_id: int, R: Any, t_mm: Any, K: Any, im_size: Any = None) -> NDArray:
-        return _renderer(self.width, self.height, obj_id).render_depth(obj_id, R, t_mm, K, im_size=im_size)
+        return self.worker.gl_renderer(self.width, self.height, obj_id).render_depth(obj_id, R, t_mm, K,
+                                                                                     im_size=im_size)
 
 
-def _vsd_renderer(width: int, height: int, obj_id: int) -> Any:
-    """Depth renderer for VSD: the custom factory's, the GL renderer or the CPU rasteriser."""
-    setup: _WorkerSetup = _STATE["setup"]
-    if setup.renderer_factory is not None or setup.config.vsd_renderer == "gl":
-        return _renderer(width, height, obj_id)
-    cpu = _STATE.get("cpu_renderer")
-    if cpu is None or (cpu.width, cpu.height) != (width, height):
-        from hipose_bop.render import CpuDepthRenderer
-
-        # 8 subpixel bits: the silhouettes of the toolkit's vispy renderer (llvmpipe / GPUs snap vertices).
-        cpu = _STATE["cpu_renderer"] = CpuDepthRenderer(width, height, fallback=_LazyGlDepth(width, height),
-                                                        subpixel_bits=8)
-    if not cpu.has_object(obj_id):
-        mesh = _model(obj_id)["mesh"]
-        cpu.add_object(obj_id, mesh.vertices_mm, mesh.faces)
-    return cpu
-
-
-def _image_errors(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """Error rows and GT rows of one image (runs in a worker)."""
-    ds: BopDataset = _STATE["ds"]
-    setup: _WorkerSetup = _STATE["setup"]
-    cfg = setup.config
-    camera = ds.camera(setup.split, job.scene_id, job.im_id)
-    K = camera.K
-    gts = ds.gt(setup.split, job.scene_id, job.im_id)
-    depth_test: NDArray | None = None
-    n_taus = len(cfg.vsd_taus)
-    rows: list[dict[str, Any]] = []
-    for group in job.groups:
-        model = _model(group.obj_id)
-        diameter = model["diameter"]
-        gt_ids = [i for i, g in enumerate(gts) if g.obj_id == group.obj_id]
-        gt_depth_cache: dict[int, NDArray] = {}
-        for e in range(len(group.est_ids)):
-            R_e, t_e = group.R[e], group.t[e]
-            est_depth: NDArray | None = None
-            for gt_id in gt_ids:
-                gt = gts[gt_id]
-                row: dict[str, Any] = {
-                    "scene_id": job.scene_id, "im_id": job.im_id, "obj_id": group.obj_id,
-                    "est_id": group.est_ids[e], "gt_id": gt_id, "score": group.scores[e],
-                }
-                # VSD shortcut: spheres of radius d/2 whose projections cannot overlap -> error 1.
-                if not setup.compute_vsd:
-                    errs = [float("nan")] * n_taus
-                elif overlapping_sphere_projections(0.5 * diameter, t_e, gt.t_mm):
-                    if depth_test is None:
-                        depth_test = ds.depth_mm(setup.split, job.scene_id, job.im_id)
-                    renderer = _vsd_renderer(camera.width, camera.height, group.obj_id)
-                    if est_depth is None:
-                        est_depth = renderer.render_depth(group.obj_id, R_e, t_e, K)
-                    if gt_id not in gt_depth_cache:
-                        gt_depth_cache[gt_id] = renderer.render_depth(group.obj_id, gt.R, gt.t_mm, K)
-                    errs = vsd_from_depths(est_depth, gt_depth_cache[gt_id], depth_test, K, setup.delta_mm,
-                                           cfg.vsd_taus, cfg.vsd_normalized_by_diameter, diameter, cfg.vsd_cost)
-                else:
-                    errs = [1.0] * n_taus
-                for k, value in enumerate(errs):
-                    row[f"vsd_{k}"] = value
-                # MSSD shortcut: translation error >= diameter -> inf. MSPD has none.
-                if np.linalg.norm(t_e - gt.t_mm) >= diameter:
-                    row["mssd_mm"] = float("inf")
-                else:
-                    row["mssd_mm"] = _mssd(R_e, t_e, gt.R, gt.t_mm, model, setup.device)
-                row["mspd_px"] = _mspd(R_e, t_e, gt.R, gt.t_mm, K, model, setup.device)
-                rows.append(row)
-    gt_rows = _gt_rows(job, gts, camera, K)
-    return rows, gt_rows
-
-
-def _mssd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, model: dict[str, Any], device: str | None) -> float:
+def _mssd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, model: _EvalModel, device: str | None) -> float:
     if device is None:
-        return mssd(R_e, t_e, R_g, t_g, model["points"], model["syms"])
-    return float(mssd_batch(R_e[None], t_e[None], R_g[None], t_g[None], model["points"], model["syms"], device)[0])
+        return mssd(R_e, t_e, R_g, t_g, model.points, model.syms)
+    return float(mssd_batch(R_e[None], t_e[None], R_g[None], t_g[None], model.points, model.syms, device)[0])
 
 
-def _mspd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, K: NDArray, model: dict[str, Any],
+def _mspd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, K: NDArray, model: _EvalModel,
           device: str | None) -> float:
     if device is None:
-        return mspd(R_e, t_e, R_g, t_g, K, model["points"], model["syms"])
-    return float(mspd_batch(R_e[None], t_e[None], R_g[None], t_g[None], K, model["points"], model["syms"], device)[0])
+        return mspd(R_e, t_e, R_g, t_g, K, model.points, model.syms)
+    return float(mspd_batch(R_e[None], t_e[None], R_g[None], t_g[None], K, model.points, model.syms, device)[0])
 
 
-def _gt_rows(job: _ImageJob, gts: Sequence[Any], camera: Any, K: NDArray) -> list[dict[str, Any]]:
-    """GT records with visibility fractions where the ranking needs them (more instances than
-    inst_count); taken from scene_gt_info.json when present, otherwise computed like calc_gt_info."""
-    ds: BopDataset = _STATE["ds"]
-    setup: _WorkerSetup = _STATE["setup"]
-    counts: dict[int, int] = _STATE.get("inst_counts", {}).get((job.scene_id, job.im_id), {})
-    obj_ids = [g.obj_id for g in gts]
-    need = any(obj_ids.count(o) > c for o, c in counts.items())
-    visib: list[float] = [float("nan")] * len(gts)
-    if need:
-        if ds.has_gt_info(setup.split, job.scene_id):
-            visib = [info.visib_fract for info in ds.gt_info(setup.split, job.scene_id, job.im_id)]
-        else:
-            from hipose_bop.data.gt_info import compute_gt_info_for_image
+# The spawned pool worker's state (None in the parent process and before _pool_init has run).
+_POOL_WORKER: _ImageWorker | None = None
 
-            depth = ds.depth_mm(setup.split, job.scene_id, job.im_id)
-            renderer = _renderer(camera.width, camera.height, next(iter(counts)))
-            models = {o: _model(o)["mesh"] for o in counts}
-            infos = compute_gt_info_for_image(renderer, models, gts, K, depth, (camera.width, camera.height))
-            # Non-target objects may lack a model; they are never valid, so 0 keeps the ranking.
-            visib = [0.0 if r is None else r.info.visib_fract for r in infos]
-    return [
-        {"scene_id": job.scene_id, "im_id": job.im_id, "gt_id": i, "obj_id": o, "visib_fract": visib[i]}
-        for i, o in enumerate(obj_ids)
-    ]
+
+def _pool_init(setup: _WorkerSetup, inst_counts: dict[tuple[int, int], dict[int, int]]) -> None:
+    """Initializer of a spawned pool worker."""
+    global _POOL_WORKER  # noqa: PLW0603 (one state object per worker process, set once here)
+    _die_with_parent()
+    _POOL_WORKER = _ImageWorker(setup, inst_counts)
 
 
 def _worker_run(job: _ImageJob) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    return _image_errors(job)
+    if _POOL_WORKER is None:
+        raise RuntimeError("_worker_run: this process was not initialised by _pool_init")
+    return _POOL_WORKER.image_errors(job)
 
 
 def _build_jobs(estimates: Sequence[PoseEstimate], targets: Sequence[Any]) -> list[_ImageJob]:
@@ -464,7 +476,7 @@ def _load_cached_tables(cache_path: Path) -> ErrorTables | None:
     try:
         meta = json.loads((cache_path / "meta.json").read_text(encoding="utf-8"))
         meta["diameters"] = {int(k): v for k, v in meta["diameters"].items()}
-        import pandas as pd
+        import pandas as pd  # lazy: see compute_error_tables (spawned workers never need pandas)
 
         return ErrorTables(pd.read_parquet(cache_path / "errors.parquet"),
                            pd.read_parquet(cache_path / "gts.parquet"), meta)
@@ -476,23 +488,9 @@ def _load_cached_tables(cache_path: Path) -> ErrorTables | None:
 
 
 def _clean_stale_tmp(cache_dir: Path) -> None:
-    """Remove ``errors_*.tmp<PID>`` folders left by evaluations that were killed (PID no longer alive)."""
-    if not cache_dir.is_dir():
-        return
-    for tmp in cache_dir.glob("errors_*.tmp*"):
-        pid_text = tmp.name.rsplit(".tmp", 1)[-1]
-        if not pid_text.isdigit():
-            continue
-        pid = int(pid_text)
-        if pid != os.getpid():
-            try:
-                os.kill(pid, 0)
-                continue  # a live process is writing it
-            except ProcessLookupError:
-                pass
-            except PermissionError:
-                continue  # alive, another user's
-        shutil.rmtree(tmp, ignore_errors=True)
+    """Remove ``errors_*`` stage folders (``.errors_<key>.tmp<PID>.<random>``; ``errors_<key>.tmp<PID>``
+    from earlier versions) left by evaluations that were killed (PID no longer alive)."""
+    remove_stale_temps(cache_dir, "errors_*", include_own=True)
 
 
 def _check_target_models(ds: BopDataset, targets: Sequence[Any],
@@ -541,7 +539,7 @@ def dataset_and_split(results_csv: Path, dataset_root: str | os.PathLike[str], d
     except ValueError:
         if dataset is None:
             raise
-    ds = BopDataset(dataset_root, dataset or name.dataset)  # type: ignore[union-attr]
+    ds = BopDataset(dataset_root, dataset or name.dataset)  # type: ignore[union-attr]  # name set unless dataset
     return ds, _resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
 
 
@@ -560,6 +558,7 @@ def _resolve_split(ds: BopDataset, name_split: str | None, name_split_type: str 
 def compute_error_tables(
     results_csv: str | os.PathLike[str],
     dataset_root: str | os.PathLike[str],
+    *,
     dataset: str | None = None,
     split: str | None = None,
     config: Bop19Config | None = None,
@@ -603,7 +602,7 @@ def compute_error_tables(
     inst_counts: dict[tuple[int, int], dict[int, int]] = {}
     for t in targets:
         inst_counts.setdefault((t.scene_id, t.im_id), {})[t.obj_id] = t.inst_count
-    setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory, resolve_device(device))
+    setup = _WorkerSetup(str(root), dataset, split, cfg, delta, renderer_factory, metric_backend_device(device))
 
     n_pairs = sum(len(g.est_ids) * inst_counts.get((j.scene_id, j.im_id), {}).get(g.obj_id, 1)
                   for j in jobs for g in j.groups)  # a lower bound: GTs beyond inst_count are not known yet
@@ -668,18 +667,12 @@ def _auto_workers(n_workers: int | None, n_jobs: int, n_pairs: int, with_vsd: bo
 def iter_image_errors(jobs: Sequence[Any], setup: _WorkerSetup, inst_counts: dict,
                       n_workers: int) -> Iterator[tuple[list[dict[str, Any]], list[dict[str, Any]]]]:
     """(error rows, GT rows) of each job, in completion order: in this process (``n_workers <= 1``,
-    the per-process state saved and restored around it) or in spawned workers, which are torn down
-    on any error, signal or early exit of the consumer (shared by the BOP19 and BOP24 stages)."""
+    with a worker object of its own) or in spawned workers, which are torn down on any error, signal
+    or early exit of the consumer (shared by the BOP19 and BOP24 stages)."""
     if n_workers <= 1:
-        saved = dict(_STATE)
-        _worker_init(setup)
-        _STATE["inst_counts"] = inst_counts
-        try:
-            for job in jobs:
-                yield _image_errors(job)
-        finally:
-            _STATE.clear()
-            _STATE.update(saved)
+        worker = _ImageWorker(setup, inst_counts)
+        for job in jobs:
+            yield worker.image_errors(job)
         return
     # Fresh interpreters (spawn): GL contexts do not survive fork. An executor, unlike mp.Pool, fails
     # with BrokenProcessPool instead of hanging when a worker dies (e.g. a script calling this
@@ -712,20 +705,22 @@ def _kill_pool(pool: ProcessPoolExecutor) -> None:
             proc.join(timeout=5)
 
 
-def _pool_init(setup: _WorkerSetup, inst_counts: dict) -> None:
-    _die_with_parent()
-    _worker_init(setup)
-    _STATE["inst_counts"] = inst_counts
-
-
 def _error_columns(n_taus: int) -> list[str]:
     return (["scene_id", "im_id", "obj_id", "est_id", "gt_id", "score"]
             + [f"vsd_{k}" for k in range(n_taus)] + ["mssd_mm", "mspd_px"])
 
 
+def _group_positions(frame: pd.DataFrame, keys: list[str], *,
+                     sort: bool) -> list[tuple[tuple[Any, ...], NDArray[np.intp]]]:
+    """(key values, row positions (n,)) of every group of ``frame.groupby(keys)``, in pandas' order.
+    The casts only tell the type checker what pandas returns (its stub: a Hashable key, loose positions)."""
+    return [(cast(tuple[Any, ...], key), cast(NDArray[np.intp], idx))
+            for key, idx in frame.groupby(keys, sort=sort).indices.items()]
+
+
 def _valid_flags(gts: pd.DataFrame, inst_counts: dict[tuple[int, int], dict[int, int]]) -> NDArray[np.bool_]:
     valid = np.zeros(len(gts), dtype=bool)
-    for (scene_id, im_id), idx in gts.groupby(["scene_id", "im_id"], sort=False).indices.items():
+    for (scene_id, im_id), idx in _group_positions(gts, ["scene_id", "im_id"], sort=False):
         sub = gts.iloc[idx]
         visib = sub["visib_fract"].to_numpy()
         counts = inst_counts.get((int(scene_id), int(im_id)), {})
@@ -734,19 +729,13 @@ def _valid_flags(gts: pd.DataFrame, inst_counts: dict[tuple[int, int], dict[int,
 
 
 def _save_tables_atomic(path: Path, tables: ErrorTables) -> None:
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    try:
-        tmp.mkdir(parents=True, exist_ok=True)
-        tables.errors.to_parquet(tmp / "errors.parquet", index=False)
-        tables.gts.to_parquet(tmp / "gts.parquet", index=False)
-        (tmp / "meta.json").write_text(dumps_strict(tables.meta, where=str(path / "meta.json"), indent=1,
-                                                    sort_keys=True))
-        os.replace(tmp, path)
-    except OSError:  # another run cached the same key first; keep theirs
-        shutil.rmtree(tmp, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+    """Cache the tables as one folder, swapped in whole; if another run cached the same key first,
+    theirs stays. A cache that cannot be written (OSError) is skipped: it only saves time."""
+    with contextlib.suppress(OSError), atomic_folder(path, if_exists="keep") as stage:
+        tables.errors.to_parquet(stage / "errors.parquet", index=False)
+        tables.gts.to_parquet(stage / "gts.parquet", index=False)
+        (stage / "meta.json").write_text(dumps_strict(tables.meta, where=str(path / "meta.json"), indent=1,
+                                                      sort_keys=True))
 
 
 # ------------------------------------------------------------------------------------ stage 2
@@ -765,7 +754,7 @@ def _match_groups(tables: ErrorTables) -> list[tuple[NDArray, NDArray, NDArray, 
     scene, im = err["scene_id"].to_numpy(), err["im_id"].to_numpy()
     est, gt, score = err["est_id"].to_numpy(), err["gt_id"].to_numpy(), err["score"].to_numpy(dtype=np.float64)
     groups = []
-    for idx in err.groupby(["scene_id", "im_id", "obj_id"], sort=False).indices.values():
+    for _, idx in _group_positions(err, ["scene_id", "im_id", "obj_id"], sort=False):
         est_ids, est_pos = np.unique(est[idx], return_inverse=True)
         gt_ids, gt_pos = np.unique(gt[idx], return_inverse=True)
         scores = np.zeros(len(est_ids))
@@ -773,7 +762,7 @@ def _match_groups(tables: ErrorTables) -> list[tuple[NDArray, NDArray, NDArray, 
         s0, i0 = int(scene[idx[0]]), int(im[idx[0]])
         rows = np.array([gt_index[(s0, i0, int(g))] for g in gt_ids])
         groups.append((idx, est_pos.reshape(-1), gt_pos.reshape(-1), len(est_ids), len(gt_ids), scores, rows))
-    tables._match_groups_cache = (tables.errors, groups)  # type: ignore[attr-defined]
+    tables._match_groups_cache = (tables.errors, groups)  # type: ignore[attr-defined]  # a private cache slot
     return groups
 
 
@@ -856,8 +845,6 @@ def write_scores(scores: Scores, out_dir: str | os.PathLike[str]) -> Path:
     """Write ``scores_bop19.json`` (bop_toolkit keys), ``scores_bop19_details.json`` (recall per
     threshold, per-object and per-scene average recalls) and ``errors_bop19.parquet`` /
     ``gt_bop19.parquet`` (the per-estimate error table), each atomically."""
-    from hipose_bop.data.io import save_json_atomic
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_json_atomic(out / "scores_bop19.json", scores.bop_json())
@@ -871,21 +858,21 @@ def write_scores(scores: Scores, out_dir: str | os.PathLike[str]) -> Path:
     save_json_atomic(out / "scores_bop19_details.json", details)
     if scores.tables is not None:
         for name, frame in (("errors_bop19.parquet", scores.tables.errors), ("gt_bop19.parquet", scores.tables.gts)):
-            tmp = out / f".{name}.tmp{os.getpid()}"
-            frame.to_parquet(tmp, index=False)
-            os.replace(tmp, out / name)
+            with atomic_path(out / name) as tmp:
+                frame.to_parquet(tmp, index=False)
     return out / "scores_bop19.json"
 
 
 def evaluate_bop19(
     results_csv: str | os.PathLike[str],
     dataset_root: str | os.PathLike[str],
+    *,
     dataset: str | None = None,
     split: str | None = None,
+    config: Bop19Config | None = None,
     n_workers: int | None = None,
     cache_dir: str | os.PathLike[str] | None = None,
     renderer_factory: Callable[[int, int], Any] | None = None,
-    config: Bop19Config | None = None,
     progress: bool = True,
     device: str | None = None,
     allow_non_rotation: bool = False,
@@ -894,8 +881,9 @@ def evaluate_bop19(
     unless given; errors cached in ``cache_dir`` so re-scoring with other thresholds is instant.
     device: None = numpy (pruned, fastest per CPU core), "cuda" / "cpu" = the torch brute-force MSSD
     and MSPD (same values), "auto" = "cuda" when available."""
-    tables = compute_error_tables(results_csv, dataset_root, dataset, split, config, n_workers, cache_dir,
-                                  renderer_factory, progress, device, allow_non_rotation)
+    tables = compute_error_tables(results_csv, dataset_root, dataset=dataset, split=split, config=config,
+                                  n_workers=n_workers, cache_dir=cache_dir, renderer_factory=renderer_factory,
+                                  progress=progress, device=device, allow_non_rotation=allow_non_rotation)
     return score_error_tables(tables, config)
 
 

@@ -32,8 +32,10 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
+from tqdm import tqdm
 
 from hipose_bop import __version__
+from hipose_bop.atomic import atomic_path
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError, ensure_writable_dir, save_json_atomic
 from hipose_bop.results import PoseEstimate, load_bop19_csv
@@ -174,7 +176,7 @@ def _build_jobs(kept: Sequence[tuple[int, PoseEstimate]], image_objs: dict[tuple
 def _gt_table(ds: BopDataset, split: str, images: Sequence[tuple[int, int]]) -> pd.DataFrame:
     """Every GT instance of the target images with its visib_fract and the image's rank in the
     targets file (the toolkit's order, which breaks score ties across images)."""
-    rows = []
+    rows: list[dict[str, Any]] = []
     for rank, (scene_id, im_id) in enumerate(images):
         if not ds.has_gt_info(split, scene_id):
             path = ds.scene_path(split, scene_id) / "scene_gt_info.json"
@@ -219,8 +221,6 @@ def _bop19_rows(results_csv: Path, ds: BopDataset, split: str, cache_root: Path,
 
 def _run_jobs(jobs: Sequence[Any], setup: Any, n_workers: int, progress: bool, desc: str) -> list[dict[str, Any]]:
     """Error rows of the jobs: in this process, or in spawned BOP19 workers (torn down on any error)."""
-    from tqdm import tqdm
-
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=desc, unit="im", disable=not progress)
     for r, _ in bop19.iter_image_errors(jobs, setup, {}, n_workers):
@@ -233,6 +233,7 @@ def _run_jobs(jobs: Sequence[Any], setup: Any, n_workers: int, progress: bool, d
 def compute_detection_error_tables(
     results_csv: str | os.PathLike[str],
     dataset_root: str | os.PathLike[str],
+    *,
     dataset: str | None = None,
     split: str | None = None,
     config: Bop24Config | None = None,
@@ -294,13 +295,13 @@ def compute_detection_error_tables(
     jobs = _build_jobs(kept, image_objs, skip)
 
     gt_counts: dict[tuple[int, int, int], int] = {}
-    for key in zip(gts["scene_id"], gts["im_id"], gts["obj_id"]):
-        gt_counts[key] = gt_counts.get(key, 0) + 1
+    for gt_key in zip(gts["scene_id"], gts["im_id"], gts["obj_id"]):
+        gt_counts[gt_key] = gt_counts.get(gt_key, 0) + 1
     n_pairs = sum(len(g.est_ids) * gt_counts.get((j.scene_id, j.im_id, g.obj_id), 0) for j in jobs for g in j.groups)
     workers = bop19._auto_workers(n_workers, len(jobs), n_pairs, with_vsd=False)
     cfg19 = bop19.Bop19Config(max_sym_disc_step=cfg.max_sym_disc_step)
     setup = bop19._WorkerSetup(str(dataset_root), dataset, split, cfg19, float(ds.params.vsd_delta_mm), None,
-                               bop19.resolve_device(device), compute_vsd=False)
+                               bop19.metric_backend_device(device), compute_vsd=False)
     rows = _run_jobs(jobs, setup, workers, progress, f"BOP24 errors {dataset}/{split}")
 
     columns = bop19._error_columns(len(setup.config.vsd_taus))
@@ -376,7 +377,7 @@ def score_detection_tables(tables: bop19.ErrorTables, config: Bop24Config | None
     num_targets = {o: int((g_valid & (g_obj == o)).sum()) for o in obj_ids}
 
     # One entry per estimate: its group, score and order key (score desc; ties by targets order, est_id).
-    groups = list(err.groupby(["scene_id", "im_id", "obj_id"], sort=True).indices.items())
+    groups = bop19._group_positions(err, ["scene_id", "im_id", "obj_id"], sort=True)
     est_obj: list[int] = []
     est_score: list[float] = []
     est_rank: list[tuple[int, int]] = []
@@ -464,25 +465,27 @@ def write_scores_bop24(scores: DetectionScores, out_dir: str | os.PathLike[str])
         details["meta"] = {k: v for k, v in scores.tables.meta.items() if k != "diameters"}
     save_json_atomic(out / "scores_bop24_details.json", details)
     if scores.tables is not None:
-        tmp = out / f".errors_bop24.parquet.tmp{os.getpid()}"
-        scores.tables.errors.to_parquet(tmp, index=False)
-        os.replace(tmp, out / "errors_bop24.parquet")
+        with atomic_path(out / "errors_bop24.parquet") as tmp:
+            scores.tables.errors.to_parquet(tmp, index=False)
     return out / "scores_bop24.json"
 
 
 def evaluate_bop24(
     results_csv: str | os.PathLike[str],
     dataset_root: str | os.PathLike[str],
+    *,
     dataset: str | None = None,
     split: str | None = None,
+    config: Bop24Config | None = None,
     n_workers: int | None = None,
     cache_dir: str | os.PathLike[str] | None = None,
-    config: Bop24Config | None = None,
     progress: bool = True,
     device: str | None = None,
     allow_non_rotation: bool = False,
 ) -> DetectionScores:
     """Full BOP24 6D detection evaluation of a BOP19-format results CSV (``eval_bop24_pose.py``)."""
-    tables = compute_detection_error_tables(results_csv, dataset_root, dataset, split, config, n_workers,
-                                            cache_dir, progress, device, allow_non_rotation)
+    tables = compute_detection_error_tables(results_csv, dataset_root, dataset=dataset, split=split,
+                                            config=config, n_workers=n_workers, cache_dir=cache_dir,
+                                            progress=progress, device=device,
+                                            allow_non_rotation=allow_non_rotation)
     return score_detection_tables(tables, config)

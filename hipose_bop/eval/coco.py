@@ -42,6 +42,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
 
 from hipose_bop.data import BopDataset, load_json, save_json_atomic
 from hipose_bop.data.gt_coco import gt_coco_path, scene_gt_coco, target_images
@@ -74,34 +76,30 @@ def _quiet() -> contextlib.AbstractContextManager[Any]:
     return contextlib.redirect_stdout(io.StringIO())
 
 
-def _coco_eval_class() -> type:
-    from pycocotools.cocoeval import COCOeval
+class _BopCOCOeval(COCOeval):
+    """COCOeval that keeps each GT's ``ignore`` flag, as the BOP toolkit's fork of pycocotools."""
 
-    class _BopCOCOeval(COCOeval):
-        """COCOeval that keeps each GT's ``ignore`` flag, as the BOP toolkit's fork of pycocotools."""
+    def __init__(self, cocoGt: Any = None, cocoDt: Any = None, iouType: str = "segm") -> None:  # noqa: N803
+        super().__init__(cocoGt, cocoDt, iouType)  # type: ignore[arg-type]  # a str checked by CocoConfig
+        # Upstream _prepare overwrites ann['ignore'] in place, so keep the flags as loaded.
+        anns = cocoGt.anns.values() if cocoGt is not None else ()
+        self._bop_ignore = {ann["id"]: ann.get("ignore", 0) for ann in anns}
 
-        def __init__(self, cocoGt: Any = None, cocoDt: Any = None, iouType: str = "segm") -> None:  # noqa: N803
-            super().__init__(cocoGt, cocoDt, iouType)
-            # Upstream _prepare overwrites ann['ignore'] in place, so keep the flags as loaded.
-            anns = cocoGt.anns.values() if cocoGt is not None else ()
-            self._bop_ignore = {ann["id"]: ann.get("ignore", 0) for ann in anns}
-
-        def _prepare(self) -> None:
-            super()._prepare()
-            for gts in self._gts.values():
-                for gt in gts:
-                    # The fork: ignore kept (0 when absent), iscrowd normalised, keypoints rule unchanged.
-                    gt["ignore"] = self._bop_ignore.get(gt["id"], 0)
-                    gt["iscrowd"] = "iscrowd" in gt and gt["iscrowd"]
-                    if self.params.iouType == "keypoints":
-                        gt["ignore"] = (gt["num_keypoints"] == 0) or gt["ignore"]
-
-    return _BopCOCOeval
+    def _prepare(self) -> None:
+        # _prepare and _gts are COCOeval internals that its stub leaves out
+        super()._prepare()  # type: ignore[misc]
+        for gts in self._gts.values():  # type: ignore[attr-defined]
+            for gt in gts:
+                # The fork: ignore kept (0 when absent), iscrowd normalised, keypoints rule unchanged.
+                gt["ignore"] = self._bop_ignore.get(gt["id"], 0)
+                gt["iscrowd"] = "iscrowd" in gt and gt["iscrowd"]
+                if self.params.iouType == "keypoints":
+                    gt["ignore"] = (gt["num_keypoints"] == 0) or gt["ignore"]
 
 
 def BopCOCOeval(cocoGt: Any, cocoDt: Any, iouType: str) -> Any:  # noqa: N802, N803 - pycocotools' names
     """A COCOeval (upstream pycocotools) with the BOP toolkit fork's ``ignore`` handling."""
-    return _coco_eval_class()(cocoGt, cocoDt, iouType)
+    return _BopCOCOeval(cocoGt, cocoDt, iouType)
 
 
 @dataclass(frozen=True)
@@ -291,8 +289,6 @@ def evaluate_coco_detections(
     gt_source: "file" reads ``scene_gt_coco[_modal].json`` (as the toolkit), "compute" builds it from
     the masks in memory (``hipose_bop.data.gt_coco``), "auto" reads it where present, else computes.
     """
-    from pycocotools.coco import COCO
-
     cfg = config or CocoConfig()
     if gt_source not in ("auto", "file", "compute"):
         raise ValueError(f"gt_source must be 'auto', 'file' or 'compute', got {gt_source!r}")
@@ -327,7 +323,7 @@ def evaluate_coco_detections(
     average_time = _average_time(all_records)
     with _quiet():
         coco_gt = COCO()
-        coco_gt.dataset = merged_ann
+        coco_gt.dataset = merged_ann  # type: ignore[assignment]  # a plain dict in the stub's _Dataset layout
         coco_gt.createIndex()
     cat_ids = sorted(coco_gt.getCatIds())
     n_gt = {int(c): sum(1 for a in merged_ann["annotations"] if a["category_id"] == c and not a.get("ignore"))
@@ -360,7 +356,7 @@ def _resolve(results: Path, dataset: str | None, split: str | None, root: Path) 
     except ValueError:
         if dataset is None:
             raise
-    dataset = dataset or name.dataset  # type: ignore[union-attr]
+    dataset = dataset or name.dataset  # type: ignore[union-attr]  # name is set unless dataset was given
     ds = BopDataset(root, dataset)
     if split is None:
         if name is None:

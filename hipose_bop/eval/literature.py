@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.bop import Target
+from hipose_bop.data.io import read_text
 from hipose_bop.metrics.literature import (
     SYMMETRIC_PRESETS,
     ObjectTable,
@@ -57,8 +58,6 @@ def read_keyframes(path: str | os.PathLike[str]) -> list[tuple[int, int]]:
         raise FileNotFoundError(f"{path}: keyframe file not found (YCB-V: keyframe.txt of PoseCNN, "
                                 f"one <scene>/<im> per line, put it at <datasets>/ycbv/keyframe.txt)")
     out = []
-    from hipose_bop.data.io import read_text
-
     for number, line in enumerate(read_text(path, "keyframe file").splitlines(), start=1):
         text = line.split("#", 1)[0].strip()
         if not text:
@@ -162,10 +161,10 @@ def evaluate_literature(
                 taken[e] = free[int(np.argmin(choice[e, free]))]
         gt_to_est = {k: e for e, k in taken.items()}
         for k, (gt_id, _) in enumerate(gts):
-            e = gt_to_est.get(k)
-            a, s = (np.inf, np.inf) if e is None else errs[e, k]
+            matched = gt_to_est.get(k)
+            a, s = (np.inf, np.inf) if matched is None else errs[matched, k]
             rows.append({"scene_id": target.scene_id, "im_id": target.im_id, "obj_id": o, "gt_id": gt_id,
-                         "est_id": -1 if e is None else e, "add_mm": a, "adi_mm": s,
+                         "est_id": -1 if matched is None else matched, "add_mm": a, "adi_mm": s,
                          "add_s_mm": s if o in sym else a})
     frame = pd.DataFrame(rows, columns=["scene_id", "im_id", "obj_id", "gt_id", "est_id", "add_mm", "adi_mm",
                                         "add_s_mm"])

@@ -26,8 +26,8 @@ __all__ = [
 
 
 def valid_gt_mask(
-    gt_obj_ids: Sequence[int],
-    gt_visib_fracts: Sequence[float] | None,
+    gt_obj_ids: ArrayLike,
+    gt_visib_fracts: ArrayLike | None,
     inst_counts: Mapping[int, int],
     visib_gt_min: float = -1.0,
 ) -> NDArray[np.bool_]:

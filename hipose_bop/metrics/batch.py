@@ -16,15 +16,17 @@ from numpy.typing import ArrayLike, NDArray
 from hipose_bop.metrics import pose_error as pe
 from hipose_bop.metrics.symmetry import symmetries_to_arrays
 
-__all__ = ["add_batch", "adi_batch", "mssd_batch", "mspd_batch", "re_batch", "te_batch", "resolve_device"]
+__all__ = ["add_batch", "adi_batch", "mssd_batch", "mspd_batch", "re_batch", "te_batch", "metric_backend_device"]
 
 
-def resolve_device(device: str | None) -> str | None:
-    """None stays None (numpy); "auto" picks "cuda" when torch sees a GPU, else None."""
+def metric_backend_device(device: str | None) -> str | None:
+    """The backend of the batched errors: None = numpy; a torch device name ("cuda", "cpu", ...) = torch.
+    "auto" picks "cuda" when torch sees a GPU, else None (numpy); anything else is returned as it is.
+    (Not to be confused with ``train.loop.training_device``, the torch device of a training rank.)"""
     if device != "auto":
         return device
     try:
-        import torch
+        import torch  # lazy: torch (~5 s) only for the GPU path; evaluation workers on numpy never load it
 
         return "cuda" if torch.cuda.is_available() else None
     except ImportError:  # torch is a dependency, but keep numpy usable without it
@@ -70,7 +72,7 @@ def te_batch(t_e: ArrayLike, t_g: ArrayLike) -> NDArray[np.float64]:
 
 
 def _torch(device: str) -> Any:
-    import torch
+    import torch  # lazy, as in metric_backend_device
 
     return torch, torch.device(device)
 
@@ -80,7 +82,7 @@ def add_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pt
     """ADD (B,) [mm] for B estimates against B GT poses."""
     R_e, t_e, R_g, t_g = _all(R_e, t_e, R_g, t_g)
     P = pe._raw_points(pts)
-    device = resolve_device(device)
+    device = metric_backend_device(device)
     if device is None:
         return np.array([pe.add(R_e[i], t_e[i], R_g[i], t_g[i], P) for i in range(len(R_e))])
     torch, dev = _torch(device)
@@ -102,7 +104,7 @@ def adi_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pt
     PointModel only for batches of at least 64 estimates (where the build pays off); smaller batches
     use bop_toolkit's tree per estimate. Same values either way."""
     R_e, t_e, R_g, t_g = _all(R_e, t_e, R_g, t_g)
-    device = resolve_device(device)
+    device = metric_backend_device(device)
     if device is None:
         if isinstance(pts, pe.PointModel) or len(R_e) >= _ADI_GRID_MIN_BATCH:
             model = pe.as_point_model(pts)
@@ -132,7 +134,7 @@ def mssd_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, p
     """MSSD (B,) [mm]; torch path evaluates every symmetry on the convex-hull vertices (exact)."""
     R_e, t_e, R_g, t_g = _all(R_e, t_e, R_g, t_g)
     model = pe.as_point_model(pts)
-    device = resolve_device(device)
+    device = metric_backend_device(device)
     if device is None:
         return np.array([pe.mssd(R_e[i], t_e[i], R_g[i], t_g[i], model, syms) for i in range(len(R_e))])
     torch, dev = _torch(device)
@@ -155,7 +157,7 @@ def mspd_batch(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K
     """MSPD (B,) [px]; torch path evaluates every symmetry on every vertex."""
     R_e, t_e, R_g, t_g = _all(R_e, t_e, R_g, t_g)
     K = pe._mat3("K", K)
-    device = resolve_device(device)
+    device = metric_backend_device(device)
     if device is None:
         model = pe.as_point_model(pts)
         return np.array([pe.mspd(R_e[i], t_e[i], R_g[i], t_g[i], K, model, syms) for i in range(len(R_e))])

@@ -402,7 +402,7 @@ class NearestGrid:
                        empty_i, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32),
                        np.zeros(1, dtype=np.int32), np.zeros(0, dtype=np.int32), time.perf_counter() - t0, tree)
         if cell is None:
-            cell = 2.0 * float(np.median(cKDTree(uniq).query(uniq, k=2)[0][:, 1]))
+            cell = 2.0 * float(np.median(np.asarray(cKDTree(uniq).query(uniq, k=2)[0])[:, 1]))
         cell = _distance("cell", cell, positive=True)
         span = hi - lo + 2 * band
         while (np.prod(np.floor(span / cell) + 2) > _MAX_CELLS

@@ -257,11 +257,11 @@ def adi(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: Arr
         bound = float(np.sqrt(np.sum((query - P) ** 2, axis=1)).max()) * (1 + 1e-9) + 1e-9
         # Queries in the tree's leaf order (x_i's position) keep consecutive searches in cache.
         order = model.tree.indices
-        return float(model.tree.query(query[order], k=1, distance_upper_bound=bound)[0].mean())
+        return float(np.mean(model.tree.query(query[order], k=1, distance_upper_bound=bound)[0]))
     pts_gt = _transform(P, R_g, t_g)
     pts_est = _transform(P, R_e, t_e)
     dist, _ = cKDTree(pts_est).query(pts_gt, k=1)
-    return float(dist.mean())
+    return float(np.mean(dist))
 
 
 def mssd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: ArrayLike | PointModel,

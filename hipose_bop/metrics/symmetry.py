@@ -80,7 +80,7 @@ def _continuous_list(
         if axis is None or offset is None:
             raise ValueError(f"symmetries_continuous: each entry needs 'axis' and 'offset'; got {sym!r}")
         offset = np.asarray(offset, dtype=np.float64).reshape(3)
-        Rs = axis_rotation_matrices(np.arange(steps) * step, axis)
+        Rs = axis_rotation_matrices(np.arange(steps, dtype=np.float64) * step, axis)
         ts = -(Rs @ offset) + offset
         out.extend(zip(Rs, ts))
     return out

@@ -1,9 +1,9 @@
-"""Training augmentations (docs/method.md §9.2, §9.4, §14.5): box jitter, colour, depth.
+"""Training augmentations (docs/method.md §9.2, §9.4, §14.5): colour, depth.
 
-Every function takes a ``np.random.Generator``; nothing touches the global RNG.
-
-- ``jitter_box_xywh``: the original's `aug_Bbox` (scale U[0.75, 1.25], shift U[-0.25, 0.25]·(w, h),
-  padding 1.5 applied inside, int() truncation).
+Every function takes a ``np.random.Generator``; nothing touches the global RNG. The box jitter
+(the original's `aug_Bbox`: scale U[0.75, 1.25], shift U[-0.25, 0.25]·(w, h), padding 1.5 applied
+inside, int() truncation) is the package's one box jitter,
+:func:`hipose_bop.detections.jitter_boxes_xywh` with ``same_scale=True, integer=True``.
 - ``augment_color``: numpy/cv2 equivalents of the original imgaug pipeline
   (`build_augmentations(True, True)`), applied with p = 0.8 to the full image before cropping,
   each op with its own probability, in the original order. imgaug is not installed; the ops
@@ -26,29 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
-    "jitter_box_xywh",
     "augment_color",
     "augment_depth_megapose",
 ]
-
-
-def jitter_box_xywh(
-    box_xywh: object,
-    rng: np.random.Generator,
-    scale_range: float = 0.25,
-    shift_range: float = 0.25,
-    padding: float = 1.5,
-) -> tuple[int, int, int, int]:
-    """Original `aug_Bbox`: GT box (x, y, w, h) px -> jittered, padded box of ints."""
-    x, y, w, h = (float(v) for v in np.asarray(box_xywh, dtype=np.float64).reshape(4))
-    if w <= 0 or h <= 0:
-        raise ValueError(f"box_xywh must have positive width and height; got {box_xywh!r}")
-    cx, cy = x + w / 2.0, y + h / 2.0
-    scale = 1.0 + scale_range * (2.0 * rng.random() - 1.0)
-    shift = shift_range * (2.0 * rng.random(2) - 1.0)
-    cx, cy = cx + w * shift[0], cy + h * shift[1]
-    aw, ah = max(int(w * scale * padding), 1), max(int(h * scale * padding), 1)
-    return int(cx - aw / 2.0), int(cy - ah / 2.0), aw, ah
 
 
 def _per_channel_values(rng: np.random.Generator, low: float, high: float, per_channel: float) -> NDArray:
@@ -70,9 +50,9 @@ def _motion_blur(img: NDArray[np.float32], rng: np.random.Generator, k: int) -> 
     kernel = np.zeros((k, k), np.float32)
     kernel[k // 2, :] = 1.0
     rot = cv2.getRotationMatrix2D(((k - 1) / 2.0, (k - 1) / 2.0), float(rng.uniform(0, 360)), 1.0)
-    kernel = cv2.warpAffine(kernel, rot, (k, k))
+    kernel = np.asarray(cv2.warpAffine(kernel, rot, (k, k)), dtype=np.float32)  # cv2 keeps float32
     kernel /= max(kernel.sum(), 1e-6)
-    return cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REFLECT)
+    return np.asarray(cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REFLECT), dtype=np.float32)
 
 
 def _coarse_dropout(img: NDArray[np.float32], rng: np.random.Generator, p: float, size_percent: float) -> NDArray:
@@ -108,7 +88,7 @@ def augment_color(image: NDArray[np.uint8], rng: np.random.Generator, p: float =
     if rng.random() < 0.5:
         sigma = float(rng.random())
         if sigma > 1e-3:
-            img = cv2.GaussianBlur(img, (0, 0), sigma)
+            img = np.asarray(cv2.GaussianBlur(img, (0, 0), sigma), dtype=np.float32)
     # Integer-valued ops clip to uint8 between steps, as imgaug does on uint8 images.
     if rng.random() < 0.5:
         img = np.clip(img + np.round(_per_channel_values(rng, -20, 20, 0.3)), 0, 255)
@@ -152,8 +132,8 @@ def augment_depth_megapose(
                 cv2.ellipse(mask, (x, y), (int(round(r[0])), int(round(r[1]))), float(a), 0, 360, 1, -1)
             out[mask > 0] = 0.0
     if rng.random() < p:
-        valid = out > 0
-        out = np.where(valid, out + rng.normal(0.0, noise_std_mm, out.shape).astype(np.float32), 0.0)
+        seen = out > 0
+        out = np.where(seen, out + rng.normal(0.0, noise_std_mm, out.shape).astype(np.float32), 0.0)
         out = np.maximum(out, 0.0).astype(np.float32)
     if rng.random() < p:
         valid = np.flatnonzero(out > 0)

@@ -95,7 +95,7 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
         raise FileNotFoundError(f"backbone_weights: no such file {path} (expected a timm or torchvision "
                                 f"ConvNeXt .pth/.safetensors, or 'timm' / 'none')")
     if path.suffix == ".safetensors":
-        from safetensors.torch import load_file
+        from safetensors.torch import load_file  # lazy: safetensors comes with timm, not a declared dependency
 
         data: Any = load_file(str(path))
     else:
@@ -196,7 +196,7 @@ def timm_pretrained_model(backbone: str, allow_download: bool) -> tuple[nn.Modul
         raise ValueError(f"model.backbone_weights=timm downloads the ImageNet weights {tag} through timm: pass "
                          f"--allow-download (or --set model.allow_download=true), give a local weights file, "
                          f"or set 'none' (random init, far below the paper)")
-    import timm
+    import timm  # lazy: heavy (~5 s with torchvision and the hub client), only to build a network
 
     model = timm.create_model(backbone, pretrained=True)
     cfg = getattr(model, "pretrained_cfg", None) or {}

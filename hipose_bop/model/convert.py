@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import io
 import os
+import pickle
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,7 @@ import torch
 from torch import Tensor, nn
 
 from hipose_bop.data.io import atomic_write
+from hipose_bop.model.network import build_network
 
 __all__ = [
     "CheckpointError",
@@ -138,8 +140,6 @@ def load_checkpoint_file(path: str | os.PathLike[str]) -> Any:
 def describe_load_failure(error: BaseException) -> str:
     """Short reason of a ``torch.load`` failure (torch's own messages are long, may be empty, and
     suggest ``weights_only=False``, which must never be done with untrusted files)."""
-    import pickle
-
     text = str(error).strip()
     if isinstance(error, EOFError) or (isinstance(error, IndexError) and not text):
         return "empty or truncated file"
@@ -229,7 +229,7 @@ def compare_state_dict(
     expected: Mapping[str, Tensor | tuple[int, ...]],
     given: Mapping[str, Tensor],
     *,
-    tied_groups: list[tuple[str, ...]] = (),  # type: ignore[assignment]
+    tied_groups: Sequence[tuple[str, ...]] = (),
     source: str = "<checkpoint>",
 ) -> ConversionReport:
     """Compare keys and shapes of ``given`` against ``expected`` (tensors or shapes)."""
@@ -295,8 +295,6 @@ def detect_preset(
     are applied to each (e.g. ``n_code_bits``). Raises a :class:`CheckpointError` listing the closest
     candidate's report when none matches.
     """
-    from hipose_bop.model.network import build_network  # local: network imports are heavier
-
     if isinstance(checkpoint, Mapping):
         source, obj = "<dict>", checkpoint
     else:

@@ -26,14 +26,16 @@ Parity decisions (docs/method.md §17), each with a switch where both are useful
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from hipose_bop.encoding.labels import codes_to_bits
 from hipose_bop.model.normals import depth_mm_to_normals
 
 __all__ = [
@@ -49,7 +51,6 @@ __all__ = [
     "K_to_crop_K",
     "depth_mm_to_xyz_m",
     "sample_point_indices",
-    "code_image_to_bits",
     "rgb_to_network_tensor",
     "frame_to_crop_inputs",
     "crop_inputs_to_network_dict",
@@ -206,15 +207,6 @@ def sample_point_indices(valid_flat: NDArray[np.bool_], n_points: int, rng: np.r
     return chosen[rng.permutation(n_points)].astype(np.int64)
 
 
-def code_image_to_bits(code_id: NDArray, n_bits: int = 16) -> NDArray[np.float32]:
-    """Per-point code ids (N,) -> bits (n_bits, N) float32, row j = bit j, MSB first
-    (original: (id >> (15 - j)) & 1). Negative ids (background of RGBA labels) give all-zero bits,
-    as background (code 0) does in the original."""
-    ids = np.maximum(np.asarray(code_id).astype(np.int64), 0)
-    shifts = np.arange(n_bits - 1, -1, -1, dtype=np.int64)
-    return ((ids[None, :] >> shifts[:, None]) & 1).astype(np.float32)
-
-
 def rgb_to_network_tensor(rgb_crop: NDArray[np.uint8]) -> torch.Tensor:
     """(S, S, 3) uint8 -> (3, S, S) float32: ToTensor then ImageNet Normalize on the channels in
     the order given (the original feeds BGR here, see the module docstring)."""
@@ -261,9 +253,9 @@ def frame_to_crop_inputs(
     for name, arr in (("mask_visib", mask_visib), ("code_image", code_image)):
         if arr is not None and np.asarray(arr).shape != depth.shape:
             raise ValueError(f"{name} must have shape {depth.shape}; got {np.asarray(arr).shape}")
-    box_in = _check_box(box_xywh)
+    box_in: tuple[float, ...] = _check_box(box_xywh)
     if truncate_box:
-        box_in = tuple(float(int(v)) for v in box_in)  # type: ignore[assignment]
+        box_in = tuple(float(int(v)) for v in box_in)
     box = pad_box_xywh(box_in, padding) if padding is not None else tuple(int(v) for v in box_in)
     square = box_to_square_box(box)
     color = rgb[..., ::-1] if color_order == "bgr" else rgb
@@ -285,12 +277,15 @@ def frame_to_crop_inputs(
     if code_image is not None:
         codes = crop_square_resize(np.asarray(code_image).astype(np.int32), square, size, nearest=True)
         out.code_id = codes.reshape(-1)[choose].astype(np.int64)
-        out.code_gt = code_image_to_bits(out.code_id, n_bits)
+        # (n_bits, N) float32, row j = bit j, MSB first (original: (id >> (15 - j)) & 1); negative ids
+        # (background of RGBA labels) give all-zero bits, as background (code 0) does in the original.
+        out.code_gt = np.ascontiguousarray(codes_to_bits(out.code_id, n_bits).T, dtype=np.float32)
     return out
 
 
 def crop_inputs_to_network_dict(
-    inputs: CropInputs, point_index_builder: object | None = None
+    inputs: CropInputs,
+    point_index_builder: Callable[[torch.Tensor, torch.Tensor], Mapping[str, Any]] | None = None,
 ) -> dict[str, torch.Tensor]:
     """Tensors (no batch dimension) under the original's input names (docs/method.md §6.2): ``rgb``
     (3, S, S), ``cld_rgb_nrm`` (9, N), ``choose`` (1, N), plus the per-level neighbour indices
@@ -303,7 +298,7 @@ def crop_inputs_to_network_dict(
         "choose": torch.from_numpy(inputs.choose).view(1, -1),
     }
     if point_index_builder is not None:
-        extra = point_index_builder(torch.from_numpy(inputs.xyz_map_m), torch.from_numpy(inputs.choose))  # type: ignore[operator]
+        extra = point_index_builder(torch.from_numpy(inputs.xyz_map_m), torch.from_numpy(inputs.choose))
         for key, value in extra.items():
             d[key] = value if isinstance(value, torch.Tensor) else torch.as_tensor(np.asarray(value))
     if inputs.mask_gt is not None:

@@ -29,6 +29,7 @@ from __future__ import annotations
 from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any, cast
 
 import torch
 from torch import Tensor, nn
@@ -42,6 +43,7 @@ from hipose_bop.model.backbone_weights import (
 from hipose_bop.model.presets import NetworkConfig, get_preset
 from hipose_bop.model.psp import LogSoftmaxConv, PSPModule, PSPUpsample
 from hipose_bop.model.randla import (
+    BatchNormArgs,
     DilatedResBlock,
     PointConv,
     build_point_indices,
@@ -108,9 +110,11 @@ def convnext_trunk_from_timm(
         info = BackboneWeights("none")
         if choice == "file":
             info = load_trunk_weights(model, Path(str(weights)), backbone)
-    stages = [model.stages[i] for i in range(3)]
-    widths = [int(info_["num_chs"]) for info_ in model.feature_info[:3]]
-    return model.stem, stages, widths, info
+    # timm sets stem, stages and feature_info (a list of dicts) on the model; nn.Module's type cannot see them
+    stages = [model.get_submodule(f"stages.{i}") for i in range(3)]
+    feature_info = cast(list[dict[str, Any]], model.feature_info)
+    widths = [int(info_["num_chs"]) for info_ in feature_info[:3]]
+    return model.get_submodule("stem"), stages, widths, info
 
 
 class HiPoseNet(nn.Module):
@@ -122,7 +126,7 @@ class HiPoseNet(nn.Module):
         stem, stages, widths, weights_info = convnext_trunk_from_timm(config.backbone, config.backbone_weights,
                                                                       allow_download)
         self.backbone_weights_info = weights_info  # recorded in training checkpoints (not a module)
-        bn_kw = dict(bn_eps=config.randla_bn_eps, bn_momentum=config.randla_bn_momentum)
+        bn_kw = BatchNormArgs(bn_eps=config.randla_bn_eps, bn_momentum=config.randla_bn_momentum)
         up_rgb = list(config.up_rgb_channels)
         d_out = list(config.rndla_d_out)
         self.ds_rgb_oc = [*widths, config.psp_out_channels]

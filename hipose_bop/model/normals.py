@@ -86,5 +86,5 @@ def depth_mm_to_normals(
     out[y0:y1, x0:x1] = n.astype(np.float32)
     if median_blur:
         # cv2.medianBlur supports float32 for ksize 3, channel by channel, like the original.
-        out = cv2.medianBlur(out, 3)
+        out = np.asarray(cv2.medianBlur(out, 3), dtype=np.float32)  # cv2 keeps float32
     return out

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hipose_bop.config_loading import load_dataclass
+
 __all__ = [
     "NetworkConfig",
-    "PRESETS",
+    "NETWORK_PRESETS",
     "preset_names",
     "get_preset",
     "n_points_for_crop",
@@ -152,17 +154,13 @@ class NetworkConfig:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> NetworkConfig:
-        """Inverse of :meth:`to_dict`; unknown keys raise a ValueError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ValueError(f"NetworkConfig: unknown field(s) {unknown}; expected a subset of {sorted(names)}")
-        kwargs = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        return cls(**kwargs)
+    def from_dict(cls, data: dict[str, Any], source: str = "NetworkConfig") -> NetworkConfig:
+        """Inverse of :meth:`to_dict` through :func:`hipose_bop.config_loading.load_dataclass`: an
+        unknown key or a wrongly typed value raises a one-line ValueError naming it (and ``source``)."""
+        return load_dataclass(cls, data, source=source)
 
 
-PRESETS: dict[str, NetworkConfig] = {
+NETWORK_PRESETS: dict[str, NetworkConfig] = {
     # Exact original (test configs, released checkpoints): 72,791,373 parameters.
     "convnext_base": NetworkConfig(name="convnext_base", backbone="convnext_base"),
     # Exact original (train configs): 150,940,813 parameters.
@@ -184,12 +182,12 @@ PRESETS: dict[str, NetworkConfig] = {
 
 def preset_names() -> list[str]:
     """Names accepted by :func:`get_preset`."""
-    return list(PRESETS)
+    return list(NETWORK_PRESETS)
 
 
 def get_preset(name: str, **overrides: Any) -> NetworkConfig:
     """The preset ``name`` with optional field overrides (e.g. ``backbone_weights=Path(...)``)."""
-    if name not in PRESETS:
+    if name not in NETWORK_PRESETS:
         raise ValueError(f"unknown network preset {name!r}; expected one of {preset_names()}")
-    config = PRESETS[name]
+    config = NETWORK_PRESETS[name]
     return config.replace(**overrides) if overrides else config

@@ -11,6 +11,7 @@ distances may differ from the original. Shapes use B = batch, N = points, K = ne
 from __future__ import annotations
 
 from collections import OrderedDict
+from typing import TypedDict
 
 import numpy as np
 import torch
@@ -20,6 +21,7 @@ from torch import Tensor, nn
 from hipose_bop.model.presets import RGB_DS_STRIDES, RGB_UP_STRIDES, NetworkConfig
 
 __all__ = [
+    "BatchNormArgs",
     "PointConv",
     "AttPooling",
     "LocalFeatureAggregation",
@@ -35,6 +37,13 @@ __all__ = [
 ]
 
 _LEAKY_SLOPE = 0.2
+
+
+class BatchNormArgs(TypedDict):
+    """The batch-norm keywords every RandLA block passes on to its ``PointConv``s."""
+
+    bn_eps: float
+    bn_momentum: float
 
 
 class PointConv(nn.Module):
@@ -142,7 +151,7 @@ class LocalFeatureAggregation(nn.Module):
 
     def __init__(self, d_out: int, bn_eps: float, bn_momentum: float) -> None:
         super().__init__()
-        kw = dict(bn_eps=bn_eps, bn_momentum=bn_momentum)
+        kw = BatchNormArgs(bn_eps=bn_eps, bn_momentum=bn_momentum)
         self.mlp1 = PointConv(10, d_out // 2, **kw)
         self.att_pooling_1 = AttPooling(d_out, d_out // 2, **kw)
         self.mlp2 = PointConv(d_out // 2, d_out // 2, **kw)
@@ -162,7 +171,7 @@ class DilatedResBlock(nn.Module):
 
     def __init__(self, d_in: int, d_out: int, bn_eps: float = 1e-6, bn_momentum: float = 0.99) -> None:
         super().__init__()
-        kw = dict(bn_eps=bn_eps, bn_momentum=bn_momentum)
+        kw = BatchNormArgs(bn_eps=bn_eps, bn_momentum=bn_momentum)
         self.mlp1 = PointConv(d_in, d_out // 2, **kw)
         self.lfa = LocalFeatureAggregation(d_out, **kw)
         self.mlp2 = PointConv(d_out, d_out * 2, activation=False, **kw)

@@ -1,7 +1,7 @@
 """A shipped (committed) network: an fp16 state dict with a model card that records its SHA-256.
 
 Files: ``<name>.pt`` holds ``{"model_state_dict": fp16 tensors, "meta": {...}, "format": ...}`` — the
-layout of a training checkpoint, so ``hipose_bop.train.export.load_trained_network`` rebuilds it —
+layout of a training checkpoint, so ``hipose_bop.model.loading.load_trained_network`` rebuilds it —
 and ``<name>.card.json`` the model card: SHA-256 and size of the ``.pt``, the command, config,
 commit, steps, wall time and machine of the training run, the learning curve (``<name>.curve.png``,
 matplotlib) and held-out metrics.
@@ -26,6 +26,8 @@ import torch
 
 from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 from hipose_bop.model.convert import load_checkpoint_file
+from hipose_bop.model.network import HiPoseNet
+from hipose_bop.model.presets import NetworkConfig
 
 __all__ = [
     "SHIPPED_FORMAT",
@@ -100,9 +102,6 @@ def load_shipped_checkpoint(path: str | Path) -> ShippedCheckpoint:
 
 def build_shipped_network(shipped: ShippedCheckpoint, device: str | torch.device = "cpu") -> torch.nn.Module:
     """The HiPoseNet of a shipped checkpoint, weights loaded, in eval mode (one head block per object)."""
-    from hipose_bop.model.network import HiPoseNet
-    from hipose_bop.model.presets import NetworkConfig
-
     meta = shipped.meta
     try:
         net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
@@ -135,7 +134,7 @@ def read_learning_curve(run_dir: str | Path) -> dict[str, list[dict[str, float]]
 
 def plot_learning_curve(curve: dict[str, list[dict[str, float]]], out_png: str | Path) -> Path:
     """Training loss and validation bit accuracy against the step, as a PNG (matplotlib, Agg)."""
-    import matplotlib
+    import matplotlib  # lazy: heavy (~1 s with pyplot), only for this figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -221,7 +220,7 @@ def export_shipped_checkpoint(
     png = plot_learning_curve(curve, out_path.with_name(out_path.stem + ".curve.png")) if curve["train"] else None
     batch = int(meta.get("config", {}).get("schedule", {}).get("batch_size", 1))
     estimated = wall_time_s is None
-    wall = _estimated_wall_time_s(curve["train"], batch) if estimated else float(wall_time_s)
+    wall = _estimated_wall_time_s(curve["train"], batch) if wall_time_s is None else float(wall_time_s)
     card = {
         "file": out_path.name,
         "sha256": file_sha256(out_path),

@@ -23,15 +23,20 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import atomic_write, dumps_strict, load_json
 from hipose_bop.detections import Detection, DetectionSet
 from hipose_bop.model.inputs import EmptyCropError, crop_inputs_to_network_dict, frame_to_crop_inputs
+from hipose_bop.model.loading import (
+    PointIndexBuilder,
+    TrainedNetwork,
+    load_trained_network,
+    make_point_index_builder,
+)
 from hipose_bop.pipeline.shard import DistInfo, barrier, shard_keys
 from hipose_bop.solvers import Prediction, load_predictions, save_predictions
-from hipose_bop.train.dataset import make_point_index_builder
-from hipose_bop.train.export import TrainedNetwork, load_trained_network
 
 __all__ = [
     "ImagePredictions",
@@ -73,16 +78,16 @@ def load_networks(checkpoints: str | Path, device: str = "cpu") -> dict[int, Tra
     return networks
 
 
-def _builders(networks: Mapping[int, TrainedNetwork]) -> dict[int, object]:
+def _builders(networks: Mapping[int, TrainedNetwork]) -> dict[int, PointIndexBuilder]:
     # One index builder per distinct network (they differ only by their config).
-    cache: dict[int, object] = {}
+    cache: dict[int, PointIndexBuilder] = {}
     return {obj_id: cache.setdefault(id(net), make_point_index_builder(net.net_config))
             for obj_id, net in networks.items()}
 
 
 def predict_detection(
     network: TrainedNetwork,
-    point_index_builder: object,
+    point_index_builder: PointIndexBuilder,
     rgb: np.ndarray,
     depth_mm: np.ndarray,
     K: np.ndarray,
@@ -93,7 +98,7 @@ def predict_detection(
     """Network outputs for one detection: points (N, 3) in m, mask_prob (N,), code_prob (N, 16)."""
     inputs = frame_to_crop_inputs(rgb, depth_mm, K, detection.bbox_xywh, rng, padding=network.padding,
                                   n_points=network.n_points, size=network.crop_size,
-                                  color_order=network.color_order)  # type: ignore[arg-type]
+                                  color_order=network.color_order)  # type: ignore[arg-type]  # str, checked there
     tensors = crop_inputs_to_network_dict(inputs, point_index_builder)
     batch = {key: value.unsqueeze(0).to(device) for key, value in tensors.items()}
     with torch.inference_mode():
@@ -203,8 +208,6 @@ def predict_split(
     weights, detections, dataset, split, seed and device type (``predictions/inputs.json``), else
     starts afresh. Returns all images' outputs, in order; under a sharded run (``shard`` with
     world_size > 1, its process group started) rank 0 returns all images, the others their share."""
-    from tqdm import tqdm
-
     shard = shard or DistInfo()
     out_dir = Path(out_dir)
     fingerprint = _inputs_fingerprint(dataset, split, detections, networks, seed, device)
@@ -254,8 +257,8 @@ def predict_split(
     if shard.enabled and shard.is_main:
         results = []
         for scene_id, im_id in all_keys:
-            item = load_image_predictions(out_dir, scene_id, im_id)
-            if item is None:
+            loaded = load_image_predictions(out_dir, scene_id, im_id)
+            if loaded is None:
                 raise ValueError(f"{out_dir / 'predictions'}: image {scene_id}/{im_id} was not predicted by any rank")
-            results.append(item)
+            results.append(loaded)
     return results

@@ -26,10 +26,26 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+import torch
 import yaml
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
+from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256, read_text
+from hipose_bop.eval.literature import evaluate_literature
+from hipose_bop.pipeline.demo import DemoRunConfig, prepare_demo_dataset, run_demo
+from hipose_bop.pipeline.run import RunConfig, run_label
+from hipose_bop.pipeline.run import run as run_pipeline
+from hipose_bop.pipeline.sources import default_detections_dir, resolve_detections, table_preset
+from hipose_bop.solvers import (
+    compare_solvers,
+    expand_variant_names,
+    get_preset,
+    objects_from_dataset,
+    simulate_dataset_predictions,
+)
+from hipose_bop.solvers import study as solver_study
+from hipose_bop.solvers.simulate import preset_provenance
+from hipose_bop.tables import build_tables
 
 __all__ = ["RealRunCheck", "check_real", "format_check_real", "load_runs", "reproduce_tables", "run_inputs_hash",
            "run_sources"]
@@ -48,8 +64,6 @@ def load_runs(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{path}: runs file not found")
-    from hipose_bop.data.io import read_text
-
     try:
         data = yaml.safe_load(read_text(path, "runs file"))  # names the file on a decode error
     except yaml.YAMLError as error:
@@ -101,8 +115,6 @@ def _dataset_files(dataset: BopDataset) -> list[Path]:
 def run_sources(run: dict[str, Any]) -> tuple[str, str]:
     """(detections, image set) of a real network run: its own keys, else its tables' preset; a run
     whose tables disagree must name them (ValueError)."""
-    from hipose_bop.pipeline.sources import table_preset
-
     presets = {table_preset(t, run["dataset"]) for t in run.get("tables", [])}
     if len(presets) > 1 and not ("detections" in run and "image_set" in run):
         raise ValueError(f"run {run['id']}: tables {run['tables']} use different detections / image sets "
@@ -114,25 +126,18 @@ def run_sources(run: dict[str, Any]) -> tuple[str, str]:
 def _record(table: str, row: str, column: str, value: float | None, mode: str, data: str, run: str,
             row_label: str | None = None, column_label: str | None = None) -> dict[str, Any]:
     # NaN (e.g. an AUC with no error under 10 cm) is stored as "no value".
-    missing = value is None or not math.isfinite(float(value))
-    return {"table": table, "row": row, "column": column, "value": None if missing else float(value),
+    stored = None if value is None or not math.isfinite(float(value)) else float(value)
+    return {"table": table, "row": row, "column": column, "value": stored,
             "row_label": row_label, "column_label": column_label,
             "provenance": {"mode": mode, "data": data, "run": run}}
 
 
 # ------------------------------------------------------------------ simulated solver studies
 def _simulated_records(run: dict[str, Any], dataset: BopDataset, seed: int) -> list[dict[str, Any]]:
-    from hipose_bop.solvers import (
-        compare_solvers,
-        expand_variant_names,
-        get_preset,
-        objects_from_dataset,
-        simulate_dataset_predictions,
-    )
-
     objects, sim_objects = objects_from_dataset(dataset, dataset.params.obj_ids)
     base = get_preset(run.get("simulation", "paper_lmo"))
-    data = f"simulated predictions ({base.name} error model) on the {dataset.name} test split"
+    data = (f"simulated predictions ({base.name} error model: "
+            f"{preset_provenance(run.get('simulation', 'paper_lmo'))}) on the {dataset.name} test split")
     mode = "simulated"
     variants = expand_variant_names(run["variants"])
     records: list[dict[str, Any]] = []
@@ -193,8 +198,6 @@ def _network_records(run: dict[str, Any], summary: Any, dataset: BopDataset, spl
                      data: str, image_set: str = "bop19", tag: str = "") -> list[dict[str, Any]]:
     """Measured cells of a network run; ``tag`` (detections label, "oracle", "optimistic") goes into
     the row / column labels so a table says what each measured cell was made with."""
-    from hipose_bop.eval.literature import evaluate_literature
-
     records: list[dict[str, Any]] = []
     suffix = f", {tag}" if tag else ""
     for variant, csv_path in summary["csv_paths"].items():
@@ -228,6 +231,41 @@ def _network_records(run: dict[str, Any], summary: Any, dataset: BopDataset, spl
     return records
 
 
+def _demo_network_study_records(run: dict[str, Any], run_dir: Path, dataset: BopDataset, data: str,
+                                seed: int) -> list[dict[str, Any]]:
+    """Table 2 (precision per pruning level of A2) and Figure 4 (ADD(-S) per initial bit) measured on
+    the demo network's own per-point outputs (``solvers.study``: records matched to their GT instance,
+    every solver run on them), so those tables get a "demo network" row / column too."""
+    wanted = [t for t in ("tab2_outlier_precision", "fig4_initial_bit") if t in run["tables"]]
+    if not wanted:
+        return []
+    split = dataset.params.test_split
+    predictions = solver_study.attach_gt(solver_study.load_prediction_dir(run_dir), dataset, split)
+    objects, _ = objects_from_dataset(dataset, sorted({p.obj_id for p in predictions}))
+    variants = (["A2"] if "tab2_outlier_precision" in wanted else []) + (
+        ["bit_sweep"] if "fig4_initial_bit" in wanted else [])
+    study = solver_study.run_solver_study(predictions, objects, variants, n_boot=1000, seed=seed, progress=False)
+    data = f"{data}; per-point outputs of {len(predictions)} detections with GT (solver study, seed {seed})"
+    records: list[dict[str, Any]] = []
+    by_variant = {r.variant: r for r in study.comparison.rows}
+    if "tab2_outlier_precision" in wanted:
+        chosen = next((c for c in study.comparison.precision if c.variant == "A2"), None)
+        if chosen is not None:
+            row, label = "precision_A2_demo_network", "precision (%), A2, demo network (oracle boxes)"
+            for level, value in enumerate(chosen.per_level, start=1):
+                records.append(_record("tab2_outlier_precision", row, str(level), 100 * value, "demo", data,
+                                       run["id"], row_label=label))
+            records.append(_record("tab2_outlier_precision", row, "final", 100 * chosen.final, "demo", data,
+                                   run["id"], row_label=label))
+    if "fig4_initial_bit" in wanted:
+        for variant, comparison_row in by_variant.items():
+            if variant.startswith("bit"):
+                records.append(_record("fig4_initial_bit", variant[3:], "demo_network",
+                                       comparison_row.add_s_recall_pct, "demo", data, run["id"],
+                                       column_label="ADD(-S), demo network (oracle boxes)"))
+    return records
+
+
 def _real_env(name: str, env: dict[str, str] | None = None) -> dict[str, str | None]:
     env = dict(os.environ) if env is None else env
     root = env.get("HIPOSE_BOP_DATASETS")
@@ -248,8 +286,6 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
                  demo_preset: str) -> tuple[list[dict[str, Any]], list[Path], str] | None:
     name = run["dataset"]
     if name == "demo":
-        from hipose_bop.pipeline.demo import DemoRunConfig, run_demo
-
         demo_dir = results_dir / run.get("results", "demo")
         summary_path = demo_dir / "summary.json"
         if not summary_path.is_file():
@@ -264,17 +300,15 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
         data = (f"demo dataset ({dataset.path}), demo network {summary['checkpoint']}; ORACLE boxes: detections "
                 f"GT-oracle boxes with 10 % jitter ({demo_summary.get('detections')}), image set bop19")
         files = [summary_path, *(Path(p) for p in summary["csv_paths"].values())]
-        return (_network_records(run, summary, dataset, dataset.params.test_split, "demo", data, tag="oracle boxes"),
-                files, "demo")
+        records = _network_records(run, summary, dataset, dataset.params.test_split, "demo", data, tag="oracle boxes")
+        records += _demo_network_study_records(run, demo_dir / "run", dataset, data, seed)
+        return records, files, "demo"
     real = _real_env(name)
     real_root, checkpoints = real["root"], real["checkpoints"]
     if not real_root or not checkpoints:
         _log(f"run {run['id']}: skipped (set HIPOSE_BOP_DATASETS and HIPOSE_BOP_CHECKPOINTS_{name.upper()} "
              f"to measure it on real {name} data; `reproduce-tables --check-real` lists what it needs)")
         return None
-    from hipose_bop.pipeline.run import RunConfig, run_label
-    from hipose_bop.pipeline.run import run as run_pipeline
-
     detections, image_set = run_sources(run)
     detections = real["detections"] or detections
     out_dir = results_dir / "real" / run["id"]
@@ -282,21 +316,19 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
                        detections=detections,
                        detections_dir=Path(real["detections_dir"]) if real["detections_dir"] else None,
                        image_set=image_set, solvers=tuple(run.get("solvers", ["A2"])), seed=seed)
-    summary = run_pipeline(config)
+    run_summary = run_pipeline(config)
     dataset = BopDataset(Path(real_root), name)
-    summary_dict = {"csv_paths": {k: str(v) for k, v in summary.csv_paths.items()}, "scores": summary.scores}
-    data = f"real {name} at {dataset.path}, checkpoints {checkpoints}; {run_label(summary.metadata)}"
+    summary_dict = {"csv_paths": {k: str(v) for k, v in run_summary.csv_paths.items()}, "scores": run_summary.scores}
+    data = f"real {name} at {dataset.path}, checkpoints {checkpoints}; {run_label(run_summary.metadata)}"
     files = [Path(checkpoints)] if Path(checkpoints).is_file() else sorted(Path(checkpoints).rglob("*.pt"))
-    if summary.metadata["detections"].get("path"):
-        files.append(Path(summary.metadata["detections"]["path"]))
+    if run_summary.metadata["detections"].get("path"):
+        files.append(Path(run_summary.metadata["detections"]["path"]))
     records = _network_records(run, summary_dict, dataset, dataset.params.test_split, "real", data,
-                               image_set=image_set, tag=_tag(summary.metadata))
+                               image_set=image_set, tag=_tag(run_summary.metadata))
     return records, files, "real"
 
 
 def _demo_dataset(datasets_root: Path, preset: str, seed: int) -> BopDataset:
-    from hipose_bop.pipeline.demo import prepare_demo_dataset
-
     # The simulated studies need encodings, not training labels.
     return prepare_demo_dataset(datasets_root, preset, seed, code_labels=False)
 
@@ -311,8 +343,6 @@ def reproduce_tables(
     baselines_dir: str | Path = "baselines",
 ) -> Any:
     """Re-run every declared run whose inputs changed and rebuild all tables and figures."""
-    from hipose_bop.tables import build_tables
-
     spec = load_runs(runs_file)
     datasets_root, results_dir, reports_dir = Path(datasets_root), Path(results_dir), Path(reports_dir)
     measured_dir = results_dir / "measured"
@@ -376,8 +406,6 @@ class RealRunCheck:
 
 def _checkpoint_facts(path: Path) -> tuple[str, str, str]:
     """(sha256, backbone weights, selection) of one checkpoint; reads its meta through a memory map."""
-    import torch
-
     try:
         data = torch.load(path, map_location="cpu", weights_only=True, mmap=True)
         meta = data.get("meta", {}) if isinstance(data, dict) else {}
@@ -394,8 +422,6 @@ def _checkpoint_facts(path: Path) -> tuple[str, str, str]:
 def check_real(runs_file: str | Path, env: dict[str, str] | None = None) -> list[RealRunCheck]:
     """For each real network run of the runs file: what it would use and what is missing. Reads
     only file metadata and checkpoint headers (and hashes the checkpoint files); runs nothing."""
-    from hipose_bop.pipeline.sources import default_detections_dir, resolve_detections
-
     spec = load_runs(runs_file)
     checks = []
     for run in spec["runs"]:

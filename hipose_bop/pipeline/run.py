@@ -22,13 +22,14 @@ from hipose_bop.detections import (
     load_detections,
     select_instances,
 )
-from hipose_bop.eval.literature import image_set_label
+from hipose_bop.eval import evaluate_bop19, write_scores
+from hipose_bop.eval.literature import evaluate_literature, image_set_label, read_keyframes
+from hipose_bop.model.loading import TrainedNetwork
 from hipose_bop.pipeline.predict import ImagePredictions, load_networks, predict_split
 from hipose_bop.pipeline.shard import DistInfo, end_group, rank_device, shard_from_env, start_group
 from hipose_bop.pipeline.solve import result_csv_name, solve_images, write_results
 from hipose_bop.pipeline.sources import ORACLE_ALIASES, default_detections_dir, resolve_detections
 from hipose_bop.solvers import expand_variant_names, objects_from_dataset
-from hipose_bop.train.export import TrainedNetwork
 
 __all__ = ["RunConfig", "RunSummary", "image_set_keys", "load_run_detections", "predict", "run", "run_label"]
 
@@ -88,8 +89,6 @@ class RunSummary:
 
 def image_set_keys(dataset: BopDataset, split: str, image_set: str) -> set[tuple[int, int]] | None:
     """(scene, im) of an image set; None for ``test_all`` (every image of the split)."""
-    from hipose_bop.eval.literature import read_keyframes
-
     if image_set == "bop19":
         return {(t.scene_id, t.im_id) for t in dataset.targets_bop19()}
     if image_set == "test_all":
@@ -204,8 +203,6 @@ def run(config: RunConfig) -> RunSummary:
     """Predict (sharded across torchrun ranks), then on rank 0: solve with every variant, write
     ``<out>/<method>-<variant>-<detections>_<ds>-<split>.csv`` and, when the split has GT,
     evaluate each CSV (BOP19 protocol for the ``bop19`` image set; ADD(-S) and AUC always)."""
-    from hipose_bop.eval.literature import evaluate_literature
-
     out_dir = Path(config.out_dir)
     shard = shard_from_env()
     dataset, split, images, metadata = _predict(config, shard)
@@ -223,10 +220,9 @@ def run(config: RunConfig) -> RunSummary:
         summary.failures[variant] = sum(s.n_failed for s in solved)
     scene_ids = dataset.scene_ids(split)
     if config.evaluate and config.image_set == "bop19" and dataset.has_gt_info(split, scene_ids[0]):
-        from hipose_bop.eval import evaluate_bop19, write_scores
-
         for variant, csv_path in summary.csv_paths.items():
-            scores = evaluate_bop19(csv_path, config.dataset_root, dataset.name, split, n_workers=config.n_workers,
+            scores = evaluate_bop19(csv_path, config.dataset_root, dataset=dataset.name, split=split,
+                                    n_workers=config.n_workers,
                                     cache_dir=out_dir / "eval_cache", progress=config.progress)
             score_dir = out_dir / "scores" / csv_path.stem
             write_scores(scores, score_dir)

@@ -14,7 +14,9 @@ import datetime
 from collections.abc import Sequence
 from typing import TypeVar
 
-from hipose_bop.train.loop import DistInfo, distributed_from_env
+import torch.distributed as dist
+
+from hipose_bop.model.placement import DistInfo, distributed_from_env
 
 __all__ = ["DistInfo", "shard_from_env", "shard_keys", "start_group", "barrier", "end_group", "rank_device"]
 
@@ -31,7 +33,7 @@ def shard_keys(keys: Sequence[Key], rank: int, world_size: int) -> list[Key]:
     the keys, whatever their input order."""
     if world_size < 1 or not 0 <= rank < world_size:
         raise ValueError(f"bad shard: rank {rank} of {world_size}")
-    return sorted(keys)[rank::world_size]  # type: ignore[type-var]
+    return sorted(keys)[rank::world_size]  # type: ignore[type-var]  # Key is unbounded; image keys sort
 
 
 def rank_device(device: str, shard: DistInfo) -> str:
@@ -43,8 +45,6 @@ def start_group(shard: DistInfo) -> bool:
     """Join the barrier-only gloo group of a sharded run; True when this call created it."""
     if not shard.enabled:
         return False
-    import torch.distributed as dist
-
     if dist.is_initialized():
         return False
     # A shard may take hours on a slow rank: the barrier waits that long.
@@ -55,14 +55,10 @@ def start_group(shard: DistInfo) -> bool:
 def barrier(shard: DistInfo) -> None:
     """Wait for every rank (no-op for one process)."""
     if shard.enabled:
-        import torch.distributed as dist
-
         dist.barrier()
 
 
 def end_group(created: bool) -> None:
     """Leave the group created by :func:`start_group`."""
     if created:
-        import torch.distributed as dist
-
         dist.destroy_process_group()

@@ -63,6 +63,7 @@ def _create_context() -> GLContext:
     with contextlib.suppress(ImportError):
         import torchvision.ops  # noqa: F401
 
+    # here, not at module top: after torchvision (above), and EGL loads only when a context is made
     from OpenGL import GL
     from pyrender.platforms import egl
 

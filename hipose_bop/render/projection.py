@@ -8,10 +8,13 @@ triangle, which is exactly the BOP convention (docs/bop_rules.md §5.2).
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "MeshLike",
     "validate_mesh",
     "intrinsics_to_clip_matrix",
     "intrinsics_to_reversed_z_clip_matrix",
@@ -20,6 +23,16 @@ __all__ = [
     "corners_to_near_far_mm",
     "validate_K",
 ]
+
+
+class MeshLike(Protocol):
+    """What ``add_mesh`` reads from a mesh record (e.g. :class:`hipose_bop.data.Mesh`)."""
+
+    @property
+    def vertices_mm(self) -> ArrayLike: ...  # (V, 3) mm
+
+    @property
+    def faces(self) -> ArrayLike: ...  # (F, 3) vertex indices
 
 
 def validate_mesh(obj_id: int, vertices_mm: ArrayLike, faces: ArrayLike) -> tuple[NDArray[np.float64], NDArray]:

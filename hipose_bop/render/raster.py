@@ -47,7 +47,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hipose_bop._numba_cache import njit  # numba.njit, with a user cache when the package is read-only
 from hipose_bop.render.projection import (
+    MeshLike,
     bbox_corners_mm,
     corners_to_near_far_mm,
     pose_to_model_view,
@@ -152,8 +154,6 @@ def _kernel() -> Callable[..., NDArray[np.float32]]:
     zero (on the plane's horizon), which must give inf/nan, then be discarded, not raise."""
     global _KERNEL
     if _KERNEL is None:
-        from hipose_bop._numba_cache import njit  # numba.njit, with a user cache when the package is read-only
-
         _KERNEL = njit(cache=True, nogil=True, error_model="numpy")(_rasterize_py)
     return _KERNEL
 
@@ -207,9 +207,9 @@ class CpuDepthRenderer:
             corners_mm=bbox_corners_mm(v),
         )
 
-    def add_mesh(self, obj_id: int, mesh: object) -> None:
+    def add_mesh(self, obj_id: int, mesh: MeshLike) -> None:
         """Keep a record with ``vertices_mm`` and ``faces`` attributes (e.g. :class:`hipose_bop.data.Mesh`)."""
-        self.add_object(obj_id, mesh.vertices_mm, mesh.faces)  # type: ignore[attr-defined]
+        self.add_object(obj_id, mesh.vertices_mm, mesh.faces)
 
     def remove_object(self, obj_id: int) -> None:
         if int(obj_id) not in self._objects:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import ctypes
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +34,7 @@ from OpenGL import GL
 from hipose_bop.render import shaders
 from hipose_bop.render.context import GLContext, get_shared_context
 from hipose_bop.render.projection import (
+    MeshLike,
     bbox_corners_mm,
     corners_to_near_far_mm,
     intrinsics_to_clip_matrix,
@@ -257,7 +259,7 @@ class Renderer:
         if (uv is None) != (texture is None):
             raise ValueError(f"add_object({obj_id}): uv and texture must be given together")
         if normals is None:
-            import trimesh
+            import trimesh  # lazy: heavy (~2 s); depth, mask and face-id renders need no normals
 
             normals = trimesh.Trimesh(v, f, process=False).vertex_normals
         n = np.asarray(normals, dtype=np.float32)
@@ -319,11 +321,11 @@ class Renderer:
             has_colors=colors is not None, texture=tex_id, shading=_SHADING[shading],
         )
 
-    def add_mesh(self, obj_id: int, mesh: object, shading: str = "smooth") -> None:
+    def add_mesh(self, obj_id: int, mesh: MeshLike, shading: str = "smooth") -> None:
         """Upload a record with ``vertices_mm``, ``faces`` and optional ``normals``/``colors`` attributes
         (e.g. :class:`hipose_bop.data.Mesh`)."""
         self.add_object(
-            obj_id, mesh.vertices_mm, mesh.faces,  # type: ignore[attr-defined]
+            obj_id, mesh.vertices_mm, mesh.faces,
             vertex_colors=getattr(mesh, "colors", None), normals=getattr(mesh, "normals", None),
             shading=shading,
         )
@@ -333,12 +335,12 @@ class Renderer:
         ``material.image`` or PBR ``baseColorTexture``), else vertex/face colours (face colours are
         averaged onto vertices by trimesh), else plain grey. Vertices are multiplied by ``scale_to_mm``.
         """
-        import trimesh
+        import trimesh  # lazy: heavy (~2 s), as in add_object
 
         if not isinstance(mesh, trimesh.Trimesh):
             raise ValueError(f"add_trimesh({obj_id}): expected a trimesh.Trimesh; got {type(mesh).__name__}")
         vertices = np.asarray(mesh.vertices, dtype=np.float64) * float(scale_to_mm)
-        visual = mesh.visual
+        visual: Any = mesh.visual  # read by its ``kind``: texture, colour or vertex-colour visuals alike
         uv, texture, colors = None, None, None
         if getattr(visual, "kind", None) == "texture" and getattr(visual, "uv", None) is not None:
             material = visual.material

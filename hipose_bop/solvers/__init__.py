@@ -1,8 +1,8 @@
 """Pose solvers on per-point network outputs: HiPose hierarchical pruning (exact reference and
-variants), Kabsch and RANSAC baselines, ICP post-step, a correspondence simulator and a comparison
-table. Layer 4: imports geometry, encoding (tables) and, for dataset studies, data."""
+variants), the classic Kabsch and RANSAC solvers (``solvers.classic``), ICP post-step, a correspondence
+simulator and a comparison table. Layer 4: imports geometry, encoding (regions) and, for dataset studies, data."""
 
-from hipose_bop.solvers.baselines import (
+from hipose_bop.solvers.classic import (
     IcpConfig,
     RansacConfig,
     ransac_grid,
@@ -26,7 +26,7 @@ from hipose_bop.solvers.hierarchical import (
 from hipose_bop.solvers.prediction import Prediction, PredictionFileError, load_predictions, save_predictions
 from hipose_bop.solvers.result import LevelStats, SolverResult
 from hipose_bop.solvers.simulate import (
-    PRESETS,
+    SIMULATION_PRESETS,
     SimulationConfig,
     SimulationObject,
     calibrate_error_scale,
@@ -45,7 +45,7 @@ from hipose_bop.solvers.variants import (
 )
 
 __all__ = [
-    "PRESETS",
+    "SIMULATION_PRESETS",
     "SimulationConfig",
     "SimulationObject",
     "SolverComparison",

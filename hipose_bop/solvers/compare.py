@@ -15,6 +15,7 @@ import io
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +23,14 @@ from tqdm.auto import tqdm
 
 from hipose_bop import metrics
 from hipose_bop.data.io import atomic_write
+from hipose_bop.encoding.regions import build_region_tables
+from hipose_bop.encoding.surface import (
+    EncodingFileError,
+    encoding_path,
+    load_dataset_encoding,
+    mesh_to_encoding,
+    resolve_model_kind,
+)
 from hipose_bop.geometry import rotation_angle_deg
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.simulate import (
@@ -206,13 +215,15 @@ def compare_solvers(
                 prec_by_instance.append(None)
                 continue
             ok_count += 1
+            R_gt, t_gt_mm = p.R_gt, p.t_gt_mm
+            assert R_gt is not None and t_gt_mm is not None  # every prediction's GT was checked above
             error_fn = adi_error_mm if obj.symmetric else add_error_mm
-            err = error_fn(result.R, result.t_mm, p.R_gt, p.t_gt_mm, point_models[p.obj_id])
+            err = error_fn(result.R, result.t_mm, R_gt, t_gt_mm, point_models[p.obj_id])
             hits += err < 0.1 * obj.diameter_mm
             hit_list.append(bool(err < 0.1 * obj.diameter_mm))
             prec_by_instance.append(None)
-            rot.append(float(rotation_angle_deg(result.R, _nearest_rotation(p.R_gt))))
-            trans.append(float(np.linalg.norm(result.t_mm - p.t_gt_mm)))
+            rot.append(float(rotation_angle_deg(result.R, _nearest_rotation(R_gt))))
+            trans.append(float(np.linalg.norm(result.t_mm - t_gt_mm)))
             if result.levels is not None and len(result.levels.precision_fit):
                 level_prec.append(result.levels.precision_fit)
                 final_prec.append(float(result.diagnostics["precision_final"]))
@@ -259,8 +270,6 @@ def _instance_outcomes(
 
 def write_comparison(comparison: SolverComparison, out_dir: str, stem: str = "compare_solvers") -> list[str]:
     """Write ``<stem>.csv``, ``<stem>_precision.csv`` and ``<stem>.md`` atomically; returns the paths."""
-    from pathlib import Path
-
     out = Path(out_dir)
     paths = [out / f"{stem}.csv", out / f"{stem}_precision.csv", out / f"{stem}.md"]
     for path, text in zip(paths, (comparison.rows_csv(), comparison.precision_csv(), comparison.to_markdown())):
@@ -335,15 +344,6 @@ def objects_from_dataset(
     """Solver and simulator objects for a BOP dataset: the encoding from ``models_codes/`` (or,
     with ``encode_missing``, computed on the fly from the model, not saved), region tables, the
     eval-model vertices as ADD(-S) points, the encoding vertices for ICP, diameter and symmetry."""
-    from hipose_bop.encoding.surface import (
-        EncodingFileError,
-        encoding_path,
-        load_dataset_encoding,
-        mesh_to_encoding,
-        resolve_model_kind,
-    )
-    from hipose_bop.encoding.tables import build_region_tables
-
     infos = dataset.models_info("eval")
     symmetric = set(dataset.params.symmetric_obj_ids)
     solver_objects: dict[int, SolverObject] = {}

@@ -35,12 +35,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+from scipy.special import ndtri, owens_t
 
+from hipose_bop.solvers.hierarchical import hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
 from hipose_bop.solvers.simulate import (
@@ -86,14 +88,15 @@ class PointTruth:
 
 def point_truth(prediction: Prediction, obj: SimulationObject, visible_tol_mm: float = 15.0) -> PointTruth:
     """GT codes and object membership of a prediction's points (it must carry a GT pose)."""
-    if not prediction.has_gt:
+    R_gt, t_gt_mm = prediction.R_gt, prediction.t_gt_mm
+    if R_gt is None or t_gt_mm is None:  # not has_gt
         raise ValueError(f"point_truth: prediction (obj {prediction.obj_id}, scene {prediction.scene_id}, "
                          f"im {prediction.im_id}) has no GT pose")
     xyz = 1000.0 * np.asarray(prediction.xyz_m, dtype=np.float64)
-    on_obj = points_to_object_mask(xyz, prediction.R_gt, prediction.t_gt_mm, obj, visible_tol_mm)
+    on_obj = points_to_object_mask(xyz, R_gt, t_gt_mm, obj, visible_tol_mm)
     codes = np.full(xyz.shape[0], -1, dtype=np.int64)
     if on_obj.any():
-        _, nearest = obj.tree.query((xyz[on_obj] - prediction.t_gt_mm) @ prediction.R_gt)
+        _, nearest = obj.tree.query((xyz[on_obj] - t_gt_mm) @ R_gt)
         codes[on_obj] = obj.vertex_codes[nearest]
     return PointTruth(codes, on_obj, xyz, boundary_distance_mm(xyz, on_obj))
 
@@ -170,16 +173,12 @@ class ErrorStatistics:
     residual_rms_mm: float
 
     def to_dict(self) -> dict[str, object]:
-        from dataclasses import asdict
-
         return asdict(self)
 
 
 def _latent_correlation(joint: NDArray[np.float64], p: float) -> NDArray[np.float64]:
     """Correlation rho of a standard bivariate normal with P(X < tau, Y < tau) = joint, tau = Phi^-1(p)
     (Owen's T: P = Phi(tau) - 2 T(tau, sqrt((1 - rho) / (1 + rho)))), by vectorised bisection."""
-    from scipy.special import ndtri, owens_t
-
     tau = float(ndtri(p))
     lo, hi = np.full(joint.shape, -0.999), np.full(joint.shape, 0.9999)
     for _ in range(50):
@@ -295,7 +294,7 @@ def measure_error_statistics(
             ok = (b >= 0) & (b < c_edges.size - 1)
             np.add.at(pairs_n, b[ok], 1)
             np.add.at(both, b[ok], (e[pairs[:, 0]] & e[pairs[:, 1]])[ok])
-        _, nn = tree.query(xyz, k=2)
+        nn = np.asarray(tree.query(xyz, k=2)[1])  # (N, 2) indices: each point itself, then its nearest
         nn_wrong += int((e & e[nn[:, 1]]).sum())
         nn_total += int(e.sum())
         # Sub-code agreement after a shared first error (bits j+1 .. j+4), vectorised by a window mask.
@@ -372,14 +371,14 @@ def _hazard_split(first: NDArray[np.int64], gt_bits: NDArray[np.bool_], min_poin
 def _residual_bias_rms(prediction: Prediction, obj: SimulationObject) -> tuple[float, float]:
     """(|mean|, RMS) in mm of code point minus observed point (model frame) over the foreground
     points with a defined code; NaN below 5 such points."""
-    from hipose_bop.solvers.hierarchical import hard_codes_from_probs
-
+    R_gt, t_gt_mm = prediction.R_gt, prediction.t_gt_mm
+    assert R_gt is not None and t_gt_mm is not None  # callers pass predictions with a GT pose
     fg = prediction.mask_prob > 0.5
     points = obj.code_points_mm[hard_codes_from_probs(prediction.code_prob[fg])]
     ok = ~np.isnan(points[:, 0])
     if ok.sum() < 5:
         return float("nan"), float("nan")
-    observed = (1000.0 * prediction.xyz_m[fg][ok].astype(np.float64) - prediction.t_gt_mm) @ prediction.R_gt
+    observed = (1000.0 * prediction.xyz_m[fg][ok].astype(np.float64) - t_gt_mm) @ R_gt
     d = points[ok] - observed
     return float(np.linalg.norm(d.mean(axis=0))), float(np.sqrt((d**2).sum(axis=1).mean()))
 
@@ -394,7 +393,7 @@ def fit_simulation_config(stats: ErrorStatistics, name: str = "demo_network") ->
     return SimulationConfig(
         name=name,
         n_points=max(int(stats.median_points), 1),
-        mask_conf_ab=tuple(float(v) for v in stats.mask_conf_ab),  # type: ignore[arg-type]
+        mask_conf_ab=(float(stats.mask_conf_ab[0]), float(stats.mask_conf_ab[1])),
         bit_hazard=tuple(float(np.clip(v, 0.0, 1.0)) for v in stats.bit_hazard),
         after_flip_rate=tuple(float(np.clip(v, 0.0, 1.0)) for v in stats.after_flip_rate),
         bit_bias=tuple(float(np.clip(v, 0.0, 1.0)) for v in stats.bit_bias),
@@ -407,7 +406,7 @@ def fit_simulation_config(stats: ErrorStatistics, name: str = "demo_network") ->
         boundary_edges_mm=stats.boundary_edges_mm,
         mask_fn_by_boundary=stats.mask_fn_by_boundary,
         mask_fp_by_boundary=stats.mask_fp_by_boundary,
-        instance_mask_recall_ab=tuple(float(v) for v in stats.instance_mask_recall_ab),  # type: ignore[arg-type]
+        instance_mask_recall_ab=(float(stats.instance_mask_recall_ab[0]), float(stats.instance_mask_recall_ab[1])),
     )
 
 
@@ -442,6 +441,7 @@ def simulate_like(
     out = []
     for i, p in enumerate(predictions):
         truth = point_truth(p, objects[p.obj_id], visible_tol_mm)
+        assert p.R_gt is not None and p.t_gt_mm is not None  # point_truth checked the GT pose
         base = config if isinstance(config, SimulationConfig) else config[p.obj_id]
         cfg = replace(base, n_points=truth.xyz_mm.shape[0], dropout_rate=0.0)
         rng = np.random.default_rng(np.random.SeedSequence([seed, i]))

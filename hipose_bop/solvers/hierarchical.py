@@ -25,7 +25,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hipose_bop.encoding.tables import RegionTables, build_region_tables
+from hipose_bop.encoding.regions import RegionTables, build_region_tables
 from hipose_bop.solvers.result import (
     N_BITS,
     LevelStats,
@@ -227,6 +227,7 @@ def _region_min_distance(
                 total = acc
             else:
                 total += acc
+        assert total is not None  # the loop over the three rows ran
         d[lo:hi] = np.sqrt(total.min(axis=1))
     return d
 
@@ -256,6 +257,7 @@ def _region_min_distance_fast(
                 total = diff
             else:
                 total += diff
+        assert total is not None  # the loop over the three rows ran
         d[lo:hi] = np.sqrt(total.min(axis=1))
     return d
 

@@ -101,7 +101,8 @@ def save_predictions(path: str | Path, predictions: Sequence[Prediction]) -> Pat
     for i, prediction in enumerate(predictions):
         arrays.update(_record_to_arrays(i, prediction))
     with atomic_write(path, "wb") as handle:
-        np.savez_compressed(handle, **arrays)
+        # numpy's stub reads **arrays as possibly holding allow_pickle: bool; no key here is that name
+        np.savez_compressed(handle, **arrays)  # type: ignore[arg-type]
     return path
 
 

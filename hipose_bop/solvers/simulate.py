@@ -51,12 +51,17 @@ code lie within 10 mm of GT before pruning: the paper's Tab. 2 first-iteration p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
+from scipy.special import ndtr
 
+from hipose_bop.config_loading import load_dataclass
+from hipose_bop.solvers.hierarchical import gt_inliers_from_codes, hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
 
@@ -64,8 +69,9 @@ __all__ = [
     "SimulationConfig",
     "SimulationObject",
     "SimulatedPrediction",
-    "PRESETS",
+    "SIMULATION_PRESETS",
     "get_preset",
+    "preset_provenance",
     "simulation_object_from_arrays",
     "codes_to_bits",
     "simulate_prediction",
@@ -176,29 +182,20 @@ def _check_measured_fields(config: SimulationConfig) -> None:
 
 def config_to_dict(config: SimulationConfig) -> dict[str, object]:
     """Dict of a config's fields, ready for ``json.dump`` (which writes the tuples as lists)."""
-    from dataclasses import asdict
-
     return asdict(config)
 
 
 def config_from_dict(data: dict[str, object]) -> SimulationConfig:
-    """Inverse of ``config_to_dict``; unknown keys raise a one-line ValueError."""
-    fields = SimulationConfig.__dataclass_fields__
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise ValueError(f"simulation config: unknown field(s) {unknown}")
-
-    def as_tuple(value: object) -> object:
-        return tuple(as_tuple(v) for v in value) if isinstance(value, list | tuple) else value
-
-    return SimulationConfig(**{k: as_tuple(v) for k, v in data.items()})
+    """Inverse of ``config_to_dict`` through :func:`hipose_bop.config_loading.load_dataclass`: an
+    unknown key or a wrongly typed value raises a one-line ValueError naming it."""
+    return load_dataclass(SimulationConfig, data, source="simulation config")
 
 
 # ``paper_lmo``: error_scale found by calibrate_error_scale on the real LM-O can frame (seeds 0-7,
 # encoding hipose_bop.encoding.mesh_to_encoding(seed=0)); see tests/solvers/test_simulate.py.
 PAPER_LMO_ERROR_SCALE = 0.71
 
-PRESETS: dict[str, SimulationConfig] = {
+SIMULATION_PRESETS: dict[str, SimulationConfig] = {
     "clean": SimulationConfig(name="clean", correct_conf_ab=(50.0, 1.0)),
     "mild": SimulationConfig(
         name="mild", depth_noise_mm=1.0, mask_fn_rate=0.05, mask_fp_rate=0.02, flip_max=0.2,
@@ -216,10 +213,8 @@ PRESETS: dict[str, SimulationConfig] = {
 }
 
 
-def _fitted_preset_files() -> dict[str, object]:
+def _fitted_preset_files() -> dict[str, Path]:
     """Fitted presets shipped as ``hipose_bop/assets/sim_<name>.json`` (e.g. ``demo_network``)."""
-    from pathlib import Path
-
     assets = Path(__file__).resolve().parents[1] / "assets"
     return {f.stem[4:]: f for f in sorted(assets.glob("sim_*.json"))}
 
@@ -229,22 +224,37 @@ def get_preset(name: str) -> SimulationConfig:
     ``hipose_bop/assets/sim_<name>.json``, or a ``.json`` file written from ``config_to_dict``
     (e.g. the simulator fitted by ``hipose-bop solver-study --fit-predictions``)."""
     fitted = _fitted_preset_files()
-    if name.endswith(".json") or (name not in PRESETS and name in fitted):
-        import json
-        from pathlib import Path
-
+    if name.endswith(".json") or (name not in SIMULATION_PRESETS and name in fitted):
         path = Path(name) if name.endswith(".json") else fitted[name]
-        if not path.is_file():  # type: ignore[union-attr]
+        if not path.is_file():
             raise ValueError(f"{path}: simulation config file not found")
         try:
-            data = json.loads(path.read_text())  # type: ignore[union-attr]
+            data = json.loads(path.read_text())
             return config_from_dict(data.get("config", data))
         except (json.JSONDecodeError, TypeError, AttributeError, ValueError) as error:
             raise ValueError(f"{path}: not a simulation config ({error})") from None
-    if name not in PRESETS:
-        raise ValueError(f"unknown simulation preset {name!r}; expected one of {sorted(PRESETS) + sorted(fitted)} "
-                         "or a .json file")
-    return PRESETS[name]
+    if name not in SIMULATION_PRESETS:
+        known = sorted(SIMULATION_PRESETS) + sorted(fitted)
+        raise ValueError(f"unknown simulation preset {name!r}; expected one of {known} or a .json file")
+    return SIMULATION_PRESETS[name]
+
+
+def preset_provenance(name: str) -> str:
+    """How a preset's error model was made, for the tables that use it: the ``how_fitted`` text of a
+    fitted preset file (``{"config": ..., "how_fitted": ...}``), else a parametric preset's origin."""
+    fitted = _fitted_preset_files()
+    if name.endswith(".json") or (name not in SIMULATION_PRESETS and name in fitted):
+        path = Path(name) if name.endswith(".json") else fitted[name]
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            data = {}
+        how = data.get("how_fitted") if isinstance(data, dict) else None
+        return str(how) if how else f"error model read from {path.name}"
+    if name == "paper_lmo":
+        return ("parametric error model, error_scale calibrated on the real LM-O can frame to the paper's 66.1 % "
+                "first-iteration precision (calibrate_error_scale)")
+    return "parametric error model (hand-set)"
 
 
 @dataclass(frozen=True)
@@ -413,8 +423,6 @@ def _smooth_uniform_field(rng: np.random.Generator, model_pts_mm: NDArray[np.flo
                           n_features: int = 128) -> NDArray[np.float64]:
     """(N,) values ~U(0, 1) whose normal scores form a Gaussian field with correlation
     exp(-r^2 / (2 length^2)) (random Fourier features; one field per call)."""
-    from scipy.special import ndtr
-
     w = rng.normal(size=(n_features, 3)) / length_mm
     b = rng.uniform(0.0, 2.0 * np.pi, size=n_features)
     g = np.sqrt(2.0 / n_features) * np.cos(model_pts_mm @ w.T + b).sum(axis=1)
@@ -427,7 +435,7 @@ def _hazard_flips(rng: np.random.Generator, config: SimulationConfig, model_pts_
     through a smooth field and with a per-instance bias towards one bit value), later bits wrong
     with ``after_flip_rate``. gt_bits (N, 16) are the codes the flips apply to."""
     assert config.bit_hazard is not None and config.after_flip_rate is not None
-    n = model_pts_mm.shape[0]
+    n = int(model_pts_mm.shape[0])
     hazard = np.clip(np.asarray(config.bit_hazard) * config.error_scale, 0.0, 1.0)
     u = (_smooth_uniform_field(rng, model_pts_mm, config.coherence_mm) if config.coherence_mm > 0
          else rng.random(n))
@@ -498,9 +506,7 @@ def _boundary_mask(rng: np.random.Generator, config: SimulationConfig, pts: NDAr
 def input_precision(prediction: Prediction, code_points_mm: NDArray[np.float64], tolerance_mm: float = 10.0) -> float:
     """Fraction of foreground points with a defined code whose code point, under the GT pose, is
     within tolerance of the observed point: the solver's first-iteration precision (paper Tab. 2)."""
-    from hipose_bop.solvers.hierarchical import gt_inliers_from_codes, hard_codes_from_probs
-
-    if not prediction.has_gt:
+    if prediction.R_gt is None or prediction.t_gt_mm is None:  # has_gt, spelled out for the type checker
         raise ValueError("input_precision: the prediction has no GT pose")
     fg = prediction.mask_prob > 0.5
     codes = hard_codes_from_probs(prediction.code_prob[fg])

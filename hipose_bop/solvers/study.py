@@ -19,11 +19,13 @@ the paper's RANSAC grid (supplementary; 89.1 % at 1000 iterations with 6, 10 and
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 
 from hipose_bop.solvers.compare import SolverComparison, compare_solvers
@@ -164,8 +166,6 @@ def bootstrap_mean_ci(values: Sequence[float] | NDArray, n_boot: int = 2000, see
         return Interval(float("nan"), float("nan"), float("nan"))
     idx = _resample_indices(v.size, n_boot, seed)
     with np.errstate(invalid="ignore"):
-        import warnings
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN resamples give NaN, dropped below
             return _interval(float(np.nanmean(v)), np.nanmean(v[idx], axis=1), level)
@@ -222,8 +222,6 @@ def run_solver_study(
 def paper_numbers(baselines_dir: str | Path) -> dict[str, dict[str, float]]:
     """Quoted paper numbers of Tab. 1 (ADD(-S) per id), Tab. 2 (precision per iteration, 'final') and
     Fig. 4 (mean ADD(-S) per initial bit) from the transcribed ``baselines/*.yaml``; {} when absent."""
-    import yaml
-
     folder = Path(baselines_dir)
     out: dict[str, dict[str, float]] = {}
     specs = {"table1": ("tab1_ablation.yaml", "add_s"), "fig4": ("fig4_initial_bit.yaml", "mean")}

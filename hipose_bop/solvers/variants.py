@@ -23,8 +23,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hipose_bop.encoding.tables import RegionTables
-from hipose_bop.solvers.baselines import IcpConfig, RansacConfig, refine_icp, solve_kabsch, solve_ransac
+from hipose_bop.encoding.regions import RegionTables
+from hipose_bop.solvers.classic import IcpConfig, RansacConfig, refine_icp, solve_kabsch, solve_ransac
 from hipose_bop.solvers.hierarchical import HierarchicalConfig, solve_hierarchical_arrays
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import SolverResult

@@ -3,9 +3,9 @@
 Main entry: `build_tables(results_dir, baselines_dir, reports_dir, measured=None)`.
 """
 
+from hipose_bop.atomic import write_text_atomic
 from hipose_bop.tables.baselines import BaselineFormatError, load_baseline, load_baselines
 from hipose_bop.tables.build import TABLE_ORDER, BuildResult, build_tables, markdown_to_html
-from hipose_bop.tables.io import write_text_atomic
 from hipose_bop.tables.measured import (
     MeasuredRecord,
     load_measured,

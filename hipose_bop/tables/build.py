@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from hipose_bop.atomic import write_text_atomic
 from hipose_bop.tables.baselines import load_baselines
-from hipose_bop.tables.io import write_text_atomic
 from hipose_bop.tables.measured import (
     MeasuredRecord,
     check_records_known,
@@ -105,7 +105,8 @@ def _tiny_markdown_to_html(text: str) -> str:
         s = re.sub(r"\*([^*]+)\*", r"<em>\1</em>", s)
         return re.sub(r"`([^`]+)`", r"<code>\1</code>", s)
 
-    out, block = [], []
+    out: list[str] = []
+    block: list[str] = []
 
     def flush() -> None:
         if block:
@@ -145,7 +146,7 @@ def _tiny_markdown_to_html(text: str) -> str:
 def markdown_to_html(text: str, title: str = "HiPose on BOP: tables") -> str:
     """A standalone HTML page; python-markdown (tables extension) if installed, else a tiny converter."""
     try:
-        import markdown
+        import markdown  # optional at run time: the tiny converter below stands in without it
 
         body = markdown.markdown(text, extensions=["tables"])
     except ImportError:

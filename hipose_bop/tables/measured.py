@@ -27,8 +27,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from hipose_bop.atomic import write_text_atomic
 from hipose_bop.data.io import dumps_strict
-from hipose_bop.tables.io import write_text_atomic
 from hipose_bop.tables.model import Cell, Column, Provenance, Row, Table, decimals_of
 
 MEASURED_SUFFIX = "@measured"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 PROVENANCE_KINDS = ("quoted", "measured", "missing")
 MEASURED_MODES = ("demo", "simulated", "real")
@@ -94,7 +95,7 @@ class Table:
     notes: str = ""
     paper: str = ""
     latex_label: str = ""
-    extra: dict[str, object] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     def column(self, key: str) -> Column:
         for col in self.columns:
@@ -117,7 +118,9 @@ class Table:
 
     def modes(self) -> list[str]:
         """Sorted measured modes present in the table (empty: quoted only)."""
-        return sorted({c.provenance.mode for _, _, c in self.cells() if c.provenance.kind == "measured"})
+        # a measured provenance always has a mode (checked in Provenance.__post_init__)
+        return sorted({c.provenance.mode for _, _, c in self.cells()
+                       if c.provenance.kind == "measured" and c.provenance.mode is not None})
 
     def mode_label(self) -> str:
         """"quoted" (paper numbers only), one of MEASURED_MODES, or "mixed (demo+real)"."""

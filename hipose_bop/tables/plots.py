@@ -13,6 +13,7 @@ import matplotlib
 matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 
+from hipose_bop.atomic import atomic_write  # noqa: E402
 from hipose_bop.tables.model import Table  # noqa: E402
 
 
@@ -30,16 +31,16 @@ def _series(table: Table, column_key: str) -> tuple[list[int], list[float]]:
 def _column_style(table: Table, column_key: str) -> tuple[str, str]:
     """(line style, legend suffix) from the provenance of the column's cells."""
     kinds = {table.cell(r.key, column_key).provenance for r in table.rows}
-    measured = sorted({p.mode for p in kinds if p.kind == "measured"})
+    measured = sorted({p.mode for p in kinds if p.kind == "measured" and p.mode is not None})
     return ("--", f" (measured, {'+'.join(measured)})") if measured else ("-", "")
 
 
 def _save(fig: plt.Figure, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    plt.close(fig)
-    os.replace(tmp, path)  # atomic: readers never see a half-written PNG
+    try:
+        with atomic_write(path, "wb") as handle:  # atomic: readers never see a half-written PNG
+            fig.savefig(handle, format="png", dpi=120, bbox_inches="tight")
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -70,15 +71,17 @@ def outlier_precision_to_png(table: Table, path: str | os.PathLike[str]) -> Path
     base = [c for c in table.columns if not c.key.endswith("@measured")]
     keys = {c.key for c in table.columns}
     for row in table.rows:
-        quoted, measured = [], []
+        quoted: list[tuple[int, float]] = []
+        measured: list[tuple[int, float]] = []
         for x, column in enumerate(base):
             cell = table.cell(row.key, column.key)
             target = quoted if cell.provenance.kind == "quoted" else measured
             if cell.value is not None:
                 target.append((x, cell.value))
             sibling = column.key + "@measured"
-            if sibling in keys and table.cell(row.key, sibling).value is not None:
-                measured.append((x, table.cell(row.key, sibling).value))
+            sibling_value = table.cell(row.key, sibling).value if sibling in keys else None
+            if sibling_value is not None:
+                measured.append((x, sibling_value))
         if quoted:
             ax.plot(*zip(*quoted), "-", marker="o", label=f"{row.label} (quoted)")
         if measured:

@@ -18,12 +18,12 @@ def _is_number(text: str) -> bool:
 
 def _row_latex_keys(table: Table) -> dict[str, str]:
     """{latex key (cleaned LaTeX text of the key cell): row key}."""
-    raw_rows: list[dict[str, Any]] = table.extra.get("raw_rows", [])  # type: ignore[assignment]
+    raw_rows: list[dict[str, Any]] = table.extra.get("raw_rows", [])
     return {str(raw.get("latex_key", raw["key"])): str(raw["key"]) for raw in raw_rows}
 
 
 def _row_latex_labels(table: Table) -> dict[str, str]:
-    raw_rows: list[dict[str, Any]] = table.extra.get("raw_rows", [])  # type: ignore[assignment]
+    raw_rows: list[dict[str, Any]] = table.extra.get("raw_rows", [])
     return {str(raw["key"]): str(raw.get("latex_label", raw.get("label", raw["key"]))) for raw in raw_rows}
 
 

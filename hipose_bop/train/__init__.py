@@ -1,5 +1,6 @@
 """HiPose training: typed YAML configs, the crop dataset over a BOP training split, checkpoints
-and the training loop (``train(config) -> Path``)."""
+and the training loop (``train(config) -> Path``, one :class:`Trainer` per network). Loading a
+trained network for inference is :mod:`hipose_bop.model.loading`."""
 
 from hipose_bop.train.checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from hipose_bop.train.config import (
@@ -14,8 +15,7 @@ from hipose_bop.train.config import (
     preset_names,
 )
 from hipose_bop.train.dataset import BopFrameSource, CropDataset, InstanceRecord, split_train_val
-from hipose_bop.train.export import TrainedNetwork, load_trained_network
-from hipose_bop.train.loop import train
+from hipose_bop.train.loop import Trainer, train
 
 __all__ = [
     "BopFrameSource",
@@ -28,11 +28,10 @@ __all__ = [
     "OptimConfig",
     "ScheduleConfig",
     "TrainConfig",
-    "TrainedNetwork",
+    "Trainer",
     "latest_checkpoint",
     "load_checkpoint",
     "load_config",
-    "load_trained_network",
     "preset_names",
     "save_checkpoint",
     "split_train_val",

@@ -10,15 +10,15 @@ Checkpoints are untrusted input: they are read with ``weights_only=True`` and th
 
 from __future__ import annotations
 
-import os
 import random
-import tempfile
-import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+
+from hipose_bop.atomic import save_torch_atomic
+from hipose_bop.model.loading import load_torch_file
 
 __all__ = [
     "CHECKPOINT_KEYS",
@@ -26,7 +26,6 @@ __all__ = [
     "dict_to_rng_state",
     "save_checkpoint",
     "load_checkpoint",
-    "load_torch_file",
     "list_checkpoints",
     "latest_checkpoint",
     "prune_checkpoints",
@@ -39,6 +38,7 @@ def rng_state_to_dict() -> dict[str, Any]:
     """Current python / numpy (legacy global) / torch / CUDA RNG states in weights_only-safe form."""
     py = random.getstate()
     np_state = np.random.get_state(legacy=True)  # noqa: NPY002 (the legacy global RNG is what we save)
+    assert isinstance(np_state, tuple)  # legacy=True: the (kind, key, pos, has_gauss, cached) tuple
     out: dict[str, Any] = {
         "python": [py[0], list(py[1]), py[2]],
         "numpy": {
@@ -69,47 +69,17 @@ def dict_to_rng_state(state: dict[str, Any]) -> None:
 
 
 def save_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
-    """Write ``payload`` atomically (temp file in the same folder + ``os.replace``)."""
+    """Write ``payload`` atomically (:func:`hipose_bop.atomic.save_torch_atomic`)."""
     missing = [k for k in CHECKPOINT_KEYS if k not in payload]
     if missing:
         raise ValueError(f"checkpoint payload lacks keys {missing}")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return save_torch_atomic(path, payload)
 
 
-def load_torch_file(path: str | Path, map_location: str | torch.device = "cpu") -> Any:
-    """``torch.load(weights_only=True)`` of an untrusted file; every failure (missing, a folder, empty,
-    truncated, a foreign or malicious pickle: UnpicklingError, EOFError, RuntimeError, IndexError, ...)
-    becomes one ValueError naming the file and the expected form."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder; expected a checkpoint file (.pt)")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: checkpoint not found")
-    try:
-        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
-            warnings.simplefilter("ignore")
-            return torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as error:  # untrusted bytes: any parser failure
-        from hipose_bop.model.convert import describe_load_failure
-
-        raise ValueError(f"{path}: not a readable checkpoint ({describe_load_failure(error)}); expected a torch file "
-                         "written by `hipose-bop train` (read with weights_only=True)") from None
-
-
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+def load_checkpoint(path: str | Path, *, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read a training checkpoint safely (``weights_only=True``) and check its keys."""
     path = Path(path)
-    data = load_torch_file(path, map_location)
+    data = load_torch_file(path, map_location=map_location)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: checkpoint must be a dict; got {type(data).__name__}")
     missing = [k for k in CHECKPOINT_KEYS if k not in data]

@@ -13,8 +13,6 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-import types
-import typing
 import warnings
 from dataclasses import dataclass, field
 from importlib import resources
@@ -22,6 +20,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+
+from hipose_bop.config_loading import load_dataclass
+from hipose_bop.data.io import atomic_write, read_text
+from hipose_bop.model.backbone_weights import RANDOM_INIT_WARNING, backbone_choice
 
 __all__ = [
     "DatasetConfig",
@@ -238,84 +240,9 @@ def preset_path(name_or_path: str | Path) -> Path:
     return candidate
 
 
-def _check_value(value: Any, hint: Any, where: str) -> Any:
-    """Validate / lightly coerce one YAML value against a type hint (int -> float allowed)."""
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        errors = []
-        for arg in args:
-            if arg is type(None):
-                continue
-            try:
-                return _check_value(value, arg, where)
-            except ValueError as error:
-                errors.append(str(error))
-        raise ValueError(errors[0] if errors else f"{where}: bad value {value!r}")
-    if origin is list:
-        if not isinstance(value, list | tuple):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
-        return [_check_value(v, args[0], f"{where}[{i}]") for i, v in enumerate(value)] if args else list(value)
-    if origin is dict:
-        if not isinstance(value, dict):
-            raise ValueError(f"{where}: expected a mapping, got {value!r}")
-        return dict(value)
-    if hint is Any:
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{where}: expected true/false, got {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{where}: expected a number, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{where}: expected a string, got {value!r}")
-        return value
-    raise ValueError(f"{where}: unsupported type {hint}")
-
-
-def _build(cls: type, data: Any, where: str, source: str) -> Any:
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        raise ValueError(f"{source}: '{where or 'top level'}' must be a mapping; got {data!r}")
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    unknown = sorted(set(data) - set(names))
-    if unknown:
-        key = f"{where}.{unknown[0]}" if where else unknown[0]
-        raise ValueError(f"{source}: unknown key '{key}'; expected one of {names}")
-    kwargs = {}
-    for name in names:
-        if name not in data:
-            continue
-        key = f"{where}.{name}" if where else name
-        hint = hints[name]
-        if dataclasses.is_dataclass(hint):
-            kwargs[name] = _build(hint, data[name], key, source)
-        else:
-            try:
-                kwargs[name] = _check_value(data[name], hint, key)
-            except ValueError as error:
-                raise ValueError(f"{source}: {error}") from None
-    try:
-        return cls(**kwargs)
-    except ValueError as error:
-        raise ValueError(f"{source}: {error}") from None
-
-
 def dict_to_config(data: dict[str, Any], source: str = "<dict>") -> TrainConfig:
     """A nested mapping -> TrainConfig; ``source`` names the file in error messages."""
-    return _build(TrainConfig, data, "", source)
+    return load_dataclass(TrainConfig, data, source=source)
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, Any]:
@@ -357,8 +284,6 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
     """Load a preset name or YAML file, apply overrides, validate -> TrainConfig."""
     path = preset_path(name_or_path)
     try:
-        from hipose_bop.data.io import read_text
-
         data = yaml.safe_load(read_text(path, "YAML config")) or {}  # names the file on a decode error
     except yaml.YAMLError as error:
         raise ValueError(f"{path}: not valid YAML ({error})") from None
@@ -375,8 +300,6 @@ def load_config(name_or_path: str | Path, overrides: list[str] | None = None) ->
 def backbone_weights_warning(config: TrainConfig) -> str | None:
     """The warning for a paper-size network (any preset but ``demo``) trained from random backbone
     weights, else None."""
-    from hipose_bop.model.backbone_weights import RANDOM_INIT_WARNING, backbone_choice
-
     if config.model.preset != "demo" and backbone_choice(config.model.backbone_weights) == "none":
         return f"{config.name}: {RANDOM_INIT_WARNING}"
     return None
@@ -384,8 +307,6 @@ def backbone_weights_warning(config: TrainConfig) -> str | None:
 
 def save_config(config: TrainConfig, path: str | Path) -> Path:
     """Write the config as YAML atomically."""
-    from hipose_bop.data.io import atomic_write
-
     path = Path(path)
     with atomic_write(path) as handle:
         handle.write(yaml.safe_dump(config_to_dict(config), sort_keys=False))

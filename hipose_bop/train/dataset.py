@@ -15,9 +15,8 @@ points. Fix: an instance whose crop has no valid depth is redrawn (the original 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Protocol
 
@@ -26,8 +25,12 @@ import torch
 from numpy.typing import NDArray
 from torch.utils.data import Dataset, Sampler
 
-from hipose_bop.model.augment import augment_color, augment_depth_megapose, jitter_box_xywh
+from hipose_bop.data import BopDataset
+from hipose_bop.detections import jitter_boxes_xywh
+from hipose_bop.encoding.labels import load_code_label_png
+from hipose_bop.model.augment import augment_color, augment_depth_megapose
 from hipose_bop.model.inputs import EmptyCropError, crop_inputs_to_network_dict, frame_to_crop_inputs
+from hipose_bop.model.loading import PointIndexBuilder
 from hipose_bop.train.config import DatasetConfig
 
 __all__ = [
@@ -70,8 +73,6 @@ class BopFrameSource:
     with ``hipose_bop.encoding.labels.load_code_label_png``: RGBA or the original's RGB)."""
 
     def __init__(self, config: DatasetConfig, obj_ids: Sequence[int] | None = None) -> None:
-        from hipose_bop.data import BopDataset
-
         self.config = config
         self.split = config.split
         self.ds = BopDataset(Path(config.root), config.name)
@@ -110,8 +111,6 @@ class BopFrameSource:
 
     def code_image(self, scene_id: int, im_id: int, gt_idx: int) -> NDArray[np.int64]:
         """(H, W) int64 codes; -1 (RGBA labels) or 0 (original RGB labels) on background."""
-        from hipose_bop.encoding.labels import load_code_label_png
-
         path = self.labels_dir / f"{scene_id:06d}" / f"{im_id:06d}_{gt_idx:06d}.png"
         if not path.is_file():
             raise FileNotFoundError(
@@ -152,9 +151,10 @@ class CropDataset(Dataset):
         records: Sequence[InstanceRecord],
         config: DatasetConfig,
         obj_ids: Sequence[int],
+        *,
         train: bool,
         seed: int,
-        point_index_builder: Callable[[torch.Tensor, torch.Tensor], dict[str, torch.Tensor]] | None = None,
+        point_index_builder: PointIndexBuilder | None = None,
         n_bits: int = 16,
         length: int | None = None,
     ) -> None:
@@ -189,7 +189,9 @@ class CropDataset(Dataset):
             rgb = self.source.rgb(rec.scene_id, rec.im_id)
             depth = self.source.depth_mm(rec.scene_id, rec.im_id)
             if self.train and cfg.box_jitter:
-                box = jitter_box_xywh(rec.bbox_visib, rng, cfg.jitter_scale, cfg.jitter_shift, cfg.padding)
+                box = tuple(int(v) for v in jitter_boxes_xywh(  # the original's aug_Bbox
+                    rec.bbox_visib, rng, cfg.jitter_shift, cfg.jitter_scale, same_scale=True, padding=cfg.padding,
+                    integer=True)[0])
                 padding = None
             else:
                 box, padding = rec.bbox_visib, cfg.padding
@@ -207,7 +209,7 @@ class CropDataset(Dataset):
                     padding=padding,
                     n_points=cfg.n_points,
                     size=cfg.crop_size,
-                    color_order=cfg.color_order,  # type: ignore[arg-type]
+                    color_order=cfg.color_order,  # type: ignore[arg-type]  # a str checked by DatasetConfig
                     mask_visib=self.source.mask_visib(rec.scene_id, rec.im_id, rec.gt_idx),
                     code_image=self.source.code_image(rec.scene_id, rec.im_id, rec.gt_idx),
                     n_bits=self.n_bits,
@@ -242,9 +244,3 @@ def collate_samples(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.T
     """Stack per-sample dicts into a batch (all samples have the same keys and shapes)."""
     return {key: torch.stack([s[key] for s in samples]) for key in samples[0]}
 
-
-def make_point_index_builder(net_config: object) -> Callable[[torch.Tensor, torch.Tensor], dict[str, torch.Tensor]]:
-    """``build_point_indices`` of the network helper bound to a NetworkConfig."""
-    from hipose_bop.model.randla import build_point_indices
-
-    return partial(build_point_indices, config=net_config)

@@ -16,6 +16,9 @@
   accuracy and bit accuracy on the visible object points.
 - Logs: ``train.csv``, ``val.csv``, TensorBoard under ``tensorboard/``, a tqdm bar with loss and
   samples/s.
+
+One network is trained by a :class:`Trainer`: its constructor sets everything up (process group,
+device, seeded model, data, optimiser); :meth:`Trainer.run` resumes, steps, validates, saves.
 """
 
 from __future__ import annotations
@@ -23,11 +26,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import os
 import random
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,13 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from hipose_bop.atomic import atomic_write, save_torch_atomic
+from hipose_bop.data import BopDataset
+from hipose_bop.model.loading import make_point_index_builder
 from hipose_bop.model.loss import LossTerms, hipose_loss, select_object_outputs, split_head_output
+from hipose_bop.model.network import HiPoseNet
+from hipose_bop.model.placement import DistInfo, distributed_from_env
+from hipose_bop.model.presets import get_preset
 from hipose_bop.train.checkpoint import (
     dict_to_rng_state,
     latest_checkpoint,
@@ -53,14 +60,12 @@ from hipose_bop.train.dataset import (
     FrameSource,
     StepSampler,
     collate_samples,
-    make_point_index_builder,
     split_train_val,
 )
 
 __all__ = [
-    "DistInfo",
-    "distributed_from_env",
-    "resolve_device",
+    "Trainer",
+    "training_device",
     "build_model",
     "batch_to_loss",
     "train_step",
@@ -71,42 +76,16 @@ __all__ = [
 ]
 
 TARGET_KEYS = ("mask_gt", "code_gt", "obj_index")
+TRAIN_LOG_FIELDS = ("step", "loss", "loss_mask", "loss_code", "lr", "samples_per_s")
+VAL_LOG_FIELDS = (
+    "step", "loss", "loss_mask", "loss_code", "mask_acc", "bit_acc", "bit0_acc", "bits0_3_acc", "code_acc",
+)
 ModelFactory = Callable[[TrainConfig, int], tuple[nn.Module, Any]]
 
 
-@dataclass(frozen=True)
-class DistInfo:
-    """Process placement from torchrun's env vars (defaults: one process)."""
-
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def enabled(self) -> bool:
-        return self.world_size > 1
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-
-def distributed_from_env(env: dict[str, str] | None = None) -> DistInfo:
-    """Read RANK / WORLD_SIZE / LOCAL_RANK (unset -> single process); ValueError on bad values."""
-    env = dict(os.environ) if env is None else env
-    try:
-        world = int(env.get("WORLD_SIZE", "1"))
-        rank = int(env.get("RANK", "0"))
-        local = int(env.get("LOCAL_RANK", str(rank)))
-    except ValueError:
-        raise ValueError("RANK, WORLD_SIZE and LOCAL_RANK must be integers (as torchrun sets them)") from None
-    if world < 1 or not 0 <= rank < world:
-        raise ValueError(f"bad torchrun placement: RANK={rank}, WORLD_SIZE={world}")
-    return DistInfo(rank, world, local)
-
-
-def resolve_device(name: str, dist: DistInfo) -> torch.device:
-    """ "auto" -> cuda:<local_rank> if CUDA is present else cpu; otherwise ``torch.device(name)``."""
+def training_device(name: str, dist: DistInfo) -> torch.device:
+    """The torch device of this training process: "auto" -> ``cuda:<local_rank>`` if CUDA is present
+    else cpu; "cuda" (no index) -> ``cuda:<local_rank>``; anything else ``torch.device(name)``."""
     if name == "auto":
         return torch.device(f"cuda:{dist.local_rank}") if torch.cuda.is_available() else torch.device("cpu")
     device = torch.device(name)
@@ -119,9 +98,6 @@ def build_model(config: TrainConfig, n_objects: int) -> tuple[nn.Module, Any]:
     """HiPoseNet from ``config.model`` (preset + overrides); for one network over K > 1 objects
     the head is widened to 17*K channels (``n_code_bits = 17*K - 1``), read per object by
     :func:`select_object_outputs`. Returns (model, NetworkConfig of the input pipeline)."""
-    from hipose_bop.model.network import HiPoseNet
-    from hipose_bop.model.presets import get_preset
-
     overrides = dict(config.model.overrides)
     if config.model.backbone_weights:
         overrides["backbone_weights"] = config.model.backbone_weights  # "timm", "none" or a file path
@@ -137,7 +113,7 @@ def _network_inputs(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 def batch_to_loss(
-    model: nn.Module, batch: dict[str, torch.Tensor], config: TrainConfig, n_objects: int
+    model: nn.Module, batch: dict[str, torch.Tensor], *, config: TrainConfig, n_objects: int
 ) -> tuple[LossTerms, torch.Tensor, torch.Tensor]:
     """Forward + loss. Returns (terms, mask_logit (B, 1, N), code_logit (B, 16, N))."""
     out = model(_network_inputs(batch))
@@ -150,9 +126,9 @@ def batch_to_loss(
         code_logit,
         batch["mask_gt"],
         batch["code_gt"],
-        kind=config.loss.kind,
+        kind=config.loss.kind,  # type: ignore[arg-type]  # a str checked by LossConfig, not a Literal
         alpha=config.loss.alpha,
-        code_mask=config.loss.code_mask,  # type: ignore[arg-type]
+        code_mask=config.loss.code_mask,  # type: ignore[arg-type]  # as kind
         bit_weight_decay=float(config.loss.bit_weight_decay),
         mask_kind=config.loss.mask_kind,
     )
@@ -168,6 +144,7 @@ def _amp_dtype(device: torch.device, enabled: bool) -> torch.dtype | None:
 def train_step(
     model: nn.Module,
     batch: dict[str, torch.Tensor],
+    *,
     optimizer: torch.optim.Optimizer,
     scaler: torch.amp.GradScaler,
     config: TrainConfig,
@@ -178,7 +155,7 @@ def train_step(
     amp_dtype = _amp_dtype(device, config.optim.amp)
     optimizer.zero_grad(set_to_none=True)
     with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
-        terms, _, _ = batch_to_loss(model, batch, config, n_objects)
+        terms, _, _ = batch_to_loss(model, batch, config=config, n_objects=n_objects)
     scaler.scale(terms.total).backward()
     if config.optim.grad_clip_norm:
         scaler.unscale_(optimizer)
@@ -190,7 +167,13 @@ def train_step(
 
 @torch.no_grad()
 def evaluate(
-    model: nn.Module, loader: DataLoader, config: TrainConfig, n_objects: int, device: torch.device, max_batches: int
+    model: nn.Module,
+    loader: DataLoader,
+    *,
+    config: TrainConfig,
+    n_objects: int,
+    device: torch.device,
+    max_batches: int,
 ) -> dict[str, float]:
     """Validation metrics: loss terms, mask accuracy (threshold 0.5), bit accuracy over the bits of
     the visible GT object points (all bits, bit 0, bits 0-3), and the share of those points with
@@ -206,7 +189,7 @@ def evaluate(
         if n_batches >= max_batches:
             break
         batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-        terms, mask_logit, code_logit = batch_to_loss(model, batch, config, n_objects)
+        terms, mask_logit, code_logit = batch_to_loss(model, batch, config=config, n_objects=n_objects)
         mask_gt = batch["mask_gt"].view_as(mask_logit)
         sums["loss"] += float(terms.total)
         sums["loss_mask"] += float(terms.mask)
@@ -242,14 +225,32 @@ class _CsvLog:
         if resume_step is not None and path.is_file():
             with path.open(newline="") as handle:
                 rows = [r for r in csv.DictReader(handle) if int(float(r["step"])) <= resume_step]
-        with path.open("w", newline="") as handle:
+        with atomic_write(path, "w", newline="") as handle:
             writer = csv.DictWriter(handle, fieldnames=self.fields)
             writer.writeheader()
             writer.writerows(rows)
 
     def write(self, row: dict[str, float | int]) -> None:
+        # One appended row per call: a killed run loses at most the row being written, and a
+        # resumed run drops the rows after its checkpoint anyway.
         with self.path.open("a", newline="") as handle:
             csv.DictWriter(handle, fieldnames=self.fields).writerow({k: row.get(k, "") for k in self.fields})
+
+
+class _Throughput:
+    """Samples per second since the previous :meth:`rate` call."""
+
+    def __init__(self) -> None:
+        self.t_last_s, self.n_samples = time.perf_counter(), 0
+
+    def add(self, n_samples: int) -> None:
+        self.n_samples += n_samples
+
+    def rate(self) -> float:
+        now_s = time.perf_counter()
+        speed = self.n_samples / max(now_s - self.t_last_s, 1e-9)
+        self.t_last_s, self.n_samples = now_s, 0
+        return speed
 
 
 def run_dir_for(config: TrainConfig) -> Path:
@@ -266,15 +267,300 @@ def _seed_everything(seed: int) -> None:
 def _all_obj_ids(config: TrainConfig) -> list[int]:
     if config.dataset.obj_ids:
         return [int(o) for o in config.dataset.obj_ids]
-    from hipose_bop.data import BopDataset
-
     return [int(o) for o in BopDataset(Path(config.dataset.root), config.dataset.name).params.obj_ids]
+
+
+def _due(step: int, every: int, last: int) -> bool:
+    """True at every ``every``-th step and at the last one."""
+    return step % every == 0 or step == last
+
+
+class Trainer:
+    """Trains one network on ``obj_ids`` into :func:`run_dir_for` (config).
+
+    The constructor does the set-up: process group and device, the seeded model, the training and
+    validation data, optimiser and grad scaler. :meth:`run` then :meth:`resume`\\ s (if asked), opens
+    the logs, loops over :meth:`step`, :meth:`validate` and :meth:`save_checkpoint`, and ends with
+    :meth:`save_final`. The order of the set-up is the order of the random draws, so keep it.
+    ``model_factory(config, n_objects) -> (model, net_config)`` and ``source`` replace HiPoseNet
+    and the BOP reader (tests, custom data).
+    """
+
+    def __init__(
+        self,
+        config: TrainConfig,
+        obj_ids: Sequence[int],
+        *,
+        model_factory: ModelFactory | None = None,
+        source: FrameSource | None = None,
+    ) -> None:
+        self.config, self.sched = config, config.schedule
+        self.obj_ids, self.n_objects = list(obj_ids), len(obj_ids)
+        self.dist = distributed_from_env()
+        self.device = training_device(config.device, self.dist)
+        self._start_processes()
+        if self.sched.batch_size % self.dist.world_size:
+            raise ValueError(
+                f"schedule.batch_size {self.sched.batch_size} must be divisible by WORLD_SIZE {self.dist.world_size}"
+            )
+        self.local_batch = self.sched.batch_size // self.dist.world_size
+        self.run_dir = run_dir_for(config)
+        self.ckpt_dir = self.run_dir / "checkpoints"
+
+        _seed_everything(self.sched.seed)
+        self.model, self.net_config = (model_factory or build_model)(config, self.n_objects)
+        self.model.to(self.device)
+        self.train_model: nn.Module = self.model  # the DDP wrapper once :meth:`run` has resumed
+        self._build_data(source if source is not None else BopFrameSource(config.dataset, self.obj_ids))
+
+        opt_cls = torch.optim.AdamW if config.optim.name == "adamw" else torch.optim.Adam
+        self.optimizer = opt_cls(self.model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay)
+        amp_dtype = _amp_dtype(self.device, config.optim.amp)
+        self.scaler = torch.amp.GradScaler(self.device.type, enabled=amp_dtype == torch.float16)
+        self.meta = self._meta()
+        self.train_log: _CsvLog | None = None
+        self.val_log: _CsvLog | None = None
+        self.writer: Any = None  # TensorBoard SummaryWriter
+
+    # --- set-up ---------------------------------------------------------------------------------
+
+    def _start_processes(self) -> None:
+        """Torch threads, the DDP process group (NCCL on GPU, gloo on CPU), the current CUDA device."""
+        if self.config.torch_threads is not None:
+            torch.set_num_threads(self.config.torch_threads)
+        if self.dist.enabled and not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(backend="nccl" if self.device.type == "cuda" else "gloo")
+        if self.device.type == "cuda":
+            torch.cuda.set_device(self.device)
+
+    def _build_data(self, source: FrameSource) -> None:
+        """Seeded train/validation split of the instances, the training crops and what validates."""
+        config, seed = self.config, self.sched.seed
+        self.source = source
+        self.train_records, self.val_records = split_train_val(source.instances(), config.dataset.val_fraction, seed)
+        net_config = self.net_config
+        self.point_index_builder = make_point_index_builder(net_config) if net_config is not None else None
+        self.n_bits = int(getattr(net_config, "n_code_bits", 16)) if net_config is not None else 16
+        self.train_set = CropDataset(
+            source, self.train_records, config.dataset, self.obj_ids,
+            train=True, seed=seed, point_index_builder=self.point_index_builder, n_bits=self.n_bits,
+        )
+        self.val_source: FrameSource = source
+        if self.sched.select == "best_on_test_original":
+            # The original rule (hipose/train.py): scores on the *test* split pick the weights. Optimistic.
+            if not isinstance(source, BopFrameSource):
+                raise ValueError(
+                    "schedule.select=best_on_test_original needs a BOP dataset (validates on its test split)"
+                )
+            test_config = dataclasses.replace(config.dataset, split=source.ds.params.test_split)
+            self.val_source = BopFrameSource(test_config, self.obj_ids)
+            self.val_records = self.val_source.instances()
+
+    def _meta(self) -> dict[str, Any]:
+        """What every saved network carries: configs, objects, backbone weights, selection rule."""
+        net_config, weights_info = self.net_config, getattr(self.model, "backbone_weights_info", None)
+        return {
+            "config": config_to_dict(self.config),
+            "net_config": net_config.to_dict() if hasattr(net_config, "to_dict") else None,
+            "obj_ids": [int(o) for o in self.obj_ids],
+            "n_objects": self.n_objects,
+            # What the numbers of this network depend on (run metadata and table cells repeat them).
+            "backbone_weights": (weights_info.to_dict()
+                                 if weights_info is not None and hasattr(weights_info, "to_dict") else None),
+            "selection": self.sched.select,
+        }
+
+    def _loader(self, dataset: CropDataset, sampler: Any, batch_size: int) -> DataLoader:
+        workers = self.config.dataset.num_workers
+        # A private generator keeps the DataLoader from drawing on torch's global RNG (dropout),
+        # which would make a resumed run differ from an uninterrupted one.
+        return DataLoader(
+            dataset,
+            batch_size=batch_size,
+            sampler=sampler,
+            num_workers=workers,
+            collate_fn=collate_samples,
+            drop_last=True,
+            pin_memory=self.device.type == "cuda",
+            persistent_workers=False,
+            generator=torch.Generator().manual_seed(self.sched.seed),
+            prefetch_factor=2 if workers else None,
+        )
+
+    # --- resume -----------------------------------------------------------------------------------
+
+    def resume(self) -> int:
+        """Restore model, optimiser, grad scaler and RNG states from the newest checkpoint of the
+        run; returns its step (0 when there is none)."""
+        latest = latest_checkpoint(self.ckpt_dir)
+        if latest is None:
+            return 0
+        state = load_checkpoint(latest, map_location="cpu")
+        self.model.load_state_dict(state["model_state_dict"])
+        self.optimizer.load_state_dict(state["optimizer_state_dict"])
+        if "scaler_state_dict" in state and state["scaler_state_dict"]:
+            self.scaler.load_state_dict(state["scaler_state_dict"])
+        dict_to_rng_state(state["rng"])
+        return int(state["step"])
+
+    def _wrap_ddp(self) -> None:
+        """DistributedDataParallel around the (resumed) model; it broadcasts rank 0's weights."""
+        if self.dist.enabled:
+            self.train_model = nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None
+            )
+
+    def _open_logs(self, resume_step: int | None) -> None:
+        """config.yaml, train.csv / val.csv (rows after ``resume_step`` dropped), TensorBoard (rank 0)."""
+        if not self.dist.is_main:
+            return
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        save_config(self.config, self.run_dir / "config.yaml")
+        if self.config.logging.csv:
+            self.train_log = _CsvLog(self.run_dir / "train.csv", TRAIN_LOG_FIELDS, resume_step)
+            self.val_log = _CsvLog(self.run_dir / "val.csv", VAL_LOG_FIELDS, resume_step)
+        if self.config.logging.tensorboard:
+            # Lazy: tensorboard is heavy and needed only when this log is asked for.
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=resume_step)
+
+    # --- step ---------------------------------------------------------------------------------------
+
+    def step(self, batch: dict[str, torch.Tensor]) -> LossTerms:
+        """One optimisation step on a collated batch (moved to the device here)."""
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        return train_step(
+            self.train_model, batch, optimizer=self.optimizer, scaler=self.scaler, config=self.config,
+            n_objects=self.n_objects, device=self.device,
+        )
+
+    def _log_train(self, step: int, terms: LossTerms, samples_per_s: float) -> None:
+        row = {
+            "step": step,
+            "loss": float(terms.total),
+            "loss_mask": float(terms.mask),
+            "loss_code": float(terms.code),
+            "lr": self.optimizer.param_groups[0]["lr"],
+            "samples_per_s": samples_per_s,
+        }
+        if self.train_log is not None:
+            self.train_log.write(row)
+        if self.writer is not None:
+            for key in ("loss", "loss_mask", "loss_code", "samples_per_s"):
+                self.writer.add_scalar(f"train/{key}", row[key], step)
+
+    # --- validate -------------------------------------------------------------------------------
+
+    def validate(self, step: int) -> dict[str, float] | None:
+        """Rank 0: :func:`evaluate` on the validation instances, logged; with a ``best_*`` selection
+        the weights go to ``model_best.pt`` when ``code_acc`` is at least the best so far. Returns
+        the metrics (None on other ranks or without validation instances)."""
+        if not self.val_records or not self.dist.is_main:
+            return None
+        n_val = min(len(self.val_records), self.config.dataset.val_max_samples)
+        val_set = CropDataset(
+            self.val_source, self.val_records, self.config.dataset, self.obj_ids,
+            train=False, seed=self.sched.seed, point_index_builder=self.point_index_builder, n_bits=self.n_bits,
+            length=n_val,
+        )
+        metrics = evaluate(
+            self.model, self._loader(val_set, range(n_val), min(self.local_batch, n_val)),
+            config=self.config, n_objects=self.n_objects, device=self.device, max_batches=self.sched.val_batches,
+        )
+        if self.sched.select != "last":
+            self._keep_if_best(step, metrics["code_acc"])
+        if self.val_log is not None:
+            self.val_log.write({"step": step, **metrics})
+        if self.writer is not None:
+            for key, value in metrics.items():
+                self.writer.add_scalar(f"val/{key}", value, step)
+        return metrics
+
+    def _keep_if_best(self, step: int, score: float) -> None:
+        best_path = self.run_dir / "model_best.pt"
+        previous = torch.load(best_path, map_location="cpu", weights_only=True)["score"] if best_path.is_file() \
+            else -math.inf
+        if score >= previous:  # ">=" as the original: a later equal score wins
+            save_torch_atomic(best_path, {"model_state_dict": self.model.state_dict(), "step": int(step),
+                                          "score": score, "meta": {**self.meta, "selected_step": int(step)}})
+
+    # --- save -------------------------------------------------------------------------------------
+
+    def save_checkpoint(self, step: int) -> Path:
+        """``checkpoints/step_XXXXXXXX.pt`` (everything :meth:`resume` needs); the newest
+        ``schedule.keep_last`` are kept."""
+        payload = {
+            "model_state_dict": self.model.state_dict(),
+            "optimizer_state_dict": self.optimizer.state_dict(),
+            "scaler_state_dict": self.scaler.state_dict(),
+            "step": int(step),
+            "rng": rng_state_to_dict(),
+            "meta": self.meta,
+        }
+        path = save_checkpoint(self.ckpt_dir / f"step_{step:08d}.pt", payload)
+        prune_checkpoints(self.ckpt_dir, self.sched.keep_last)
+        return path
+
+    def save_final(self, step: int) -> Path:
+        """``model_final.pt``: the last weights, or ``model_best.pt``'s under a ``best_*`` selection."""
+        final = {"model_state_dict": self.model.state_dict(), "step": step, "meta": self.meta}
+        best_path = self.run_dir / "model_best.pt"
+        if self.sched.select != "last" and best_path.is_file():
+            best = torch.load(best_path, map_location="cpu", weights_only=True)
+            final = {"model_state_dict": best["model_state_dict"], "step": int(best["step"]), "meta": best["meta"]}
+        return save_torch_atomic(self.run_dir / "model_final.pt", final)
+
+    # --- the loop ---------------------------------------------------------------------------------
+
+    def run(self, *, resume: bool = False) -> Path:
+        """Train to ``schedule.iterations`` (from the newest checkpoint when ``resume``); returns the run folder."""
+        sched, dist = self.sched, self.dist
+        start_step = self.resume() if resume else 0
+        self._wrap_ddp()
+        self._open_logs(start_step if resume else None)
+        sampler = StepSampler(start_step, sched.iterations, self.local_batch, dist.rank, dist.world_size)
+        bar = tqdm(
+            total=sched.iterations,
+            initial=start_step,
+            disable=not (dist.is_main and self.config.logging.progress),
+            desc=self.run_dir.name,
+            dynamic_ncols=True,
+        )
+        self.model.train()
+        step = start_step
+        throughput = _Throughput()
+        if step < sched.iterations:
+            for batch in self._loader(self.train_set, sampler, self.local_batch):
+                terms = self.step(batch)
+                step += 1
+                throughput.add(self.local_batch * dist.world_size)
+                if dist.is_main and _due(step, sched.log_every, sched.iterations):
+                    speed = throughput.rate()
+                    self._log_train(step, terms, speed)
+                    bar.set_postfix(loss=f"{float(terms.total):.4f}", sps=f"{speed:.1f}")
+                bar.update(1)
+                if _due(step, sched.val_every, sched.iterations):
+                    self.validate(step)
+                if _due(step, sched.checkpoint_every, sched.iterations):
+                    if dist.is_main:
+                        self.save_checkpoint(step)
+                    if dist.enabled:
+                        torch.distributed.barrier()
+                if step >= sched.iterations:
+                    break
+        bar.close()
+        if self.writer is not None:
+            self.writer.close()
+        if dist.is_main:
+            self.save_final(step)
+        return self.run_dir
 
 
 def train(
     config: TrainConfig,
-    resume: bool = False,
     *,
+    resume: bool = False,
     model_factory: ModelFactory | None = None,
     source: FrameSource | None = None,
 ) -> Path:
@@ -290,232 +576,18 @@ def train(
                 dataset=dataclasses.replace(config.dataset, obj_ids=[obj_id]),
                 logging=dataclasses.replace(config.logging, out_dir=str(run_dir), run_name=f"obj_{obj_id:06d}"),
             )
-            train_objects(sub, [obj_id], resume, model_factory=model_factory, source=source)
+            train_objects(sub, [obj_id], resume=resume, model_factory=model_factory, source=source)
         return run_dir
-    return train_objects(config, obj_ids, resume, model_factory=model_factory, source=source)
+    return train_objects(config, obj_ids, resume=resume, model_factory=model_factory, source=source)
 
 
 def train_objects(
     config: TrainConfig,
     obj_ids: Sequence[int],
-    resume: bool = False,
     *,
+    resume: bool = False,
     model_factory: ModelFactory | None = None,
     source: FrameSource | None = None,
 ) -> Path:
     """Train one network on ``obj_ids`` into :func:`run_dir_for` (config); returns that folder."""
-    dist = distributed_from_env()
-    device = resolve_device(config.device, dist)
-    if config.torch_threads is not None:
-        torch.set_num_threads(config.torch_threads)
-    if dist.enabled and not torch.distributed.is_initialized():
-        backend = "nccl" if device.type == "cuda" else "gloo"
-        torch.distributed.init_process_group(backend=backend)
-    if device.type == "cuda":
-        torch.cuda.set_device(device)
-    sched = config.schedule
-    if sched.batch_size % dist.world_size:
-        raise ValueError(f"schedule.batch_size {sched.batch_size} must be divisible by WORLD_SIZE {dist.world_size}")
-    local_batch = sched.batch_size // dist.world_size
-    run_dir = run_dir_for(config)
-    ckpt_dir = run_dir / "checkpoints"
-    n_objects = len(obj_ids)
-
-    _seed_everything(sched.seed)
-    model, net_config = (model_factory or build_model)(config, n_objects)
-    model.to(device)
-    source = source if source is not None else BopFrameSource(config.dataset, obj_ids)
-    train_records, val_records = split_train_val(source.instances(), config.dataset.val_fraction, sched.seed)
-    builder = make_point_index_builder(net_config) if net_config is not None else None
-    n_bits = int(getattr(net_config, "n_code_bits", 16)) if net_config is not None else 16
-    train_set = CropDataset(source, train_records, config.dataset, obj_ids, True, sched.seed, builder, n_bits)
-    val_source = source
-    if sched.select == "best_on_test_original":
-        # The original rule (hipose/train.py): scores on the *test* split pick the weights. Optimistic.
-        if not isinstance(source, BopFrameSource):
-            raise ValueError("schedule.select=best_on_test_original needs a BOP dataset (validates on its test split)")
-        val_source = BopFrameSource(dataclasses.replace(config.dataset, split=source.ds.params.test_split), obj_ids)
-        val_records = val_source.instances()
-
-    opt_cls = torch.optim.AdamW if config.optim.name == "adamw" else torch.optim.Adam
-    optimizer = opt_cls(model.parameters(), lr=config.optim.lr, weight_decay=config.optim.weight_decay)
-    amp_dtype = _amp_dtype(device, config.optim.amp)
-    scaler = torch.amp.GradScaler(device.type, enabled=amp_dtype == torch.float16)
-
-    start_step = 0
-    latest = latest_checkpoint(ckpt_dir) if resume else None
-    if latest is not None:
-        state = load_checkpoint(latest, map_location="cpu")
-        model.load_state_dict(state["model_state_dict"])
-        optimizer.load_state_dict(state["optimizer_state_dict"])
-        if "scaler_state_dict" in state and state["scaler_state_dict"]:
-            scaler.load_state_dict(state["scaler_state_dict"])
-        dict_to_rng_state(state["rng"])
-        start_step = int(state["step"])
-    train_model: nn.Module = model
-    if dist.enabled:
-        train_model = nn.parallel.DistributedDataParallel(
-            model, device_ids=[device.index] if device.type == "cuda" else None
-        )
-
-    weights_info = getattr(model, "backbone_weights_info", None)
-    meta = {
-        "config": config_to_dict(config),
-        "net_config": net_config.to_dict() if hasattr(net_config, "to_dict") else None,
-        "obj_ids": [int(o) for o in obj_ids],
-        "n_objects": n_objects,
-        # What the numbers of this network depend on (run metadata and table cells repeat them).
-        "backbone_weights": weights_info.to_dict() if hasattr(weights_info, "to_dict") else None,
-        "selection": sched.select,
-    }
-    writer = None
-    train_log = val_log = None
-    if dist.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        save_config(config, run_dir / "config.yaml")
-        resume_step = start_step if resume else None
-        train_log = (
-            _CsvLog(
-                run_dir / "train.csv", ["step", "loss", "loss_mask", "loss_code", "lr", "samples_per_s"], resume_step
-            )
-            if config.logging.csv
-            else None
-        )
-        val_log = (
-            _CsvLog(
-                run_dir / "val.csv",
-                [
-                    "step",
-                    "loss",
-                    "loss_mask",
-                    "loss_code",
-                    "mask_acc",
-                    "bit_acc",
-                    "bit0_acc",
-                    "bits0_3_acc",
-                    "code_acc",
-                ],
-                resume_step,
-            )
-            if config.logging.csv
-            else None
-        )
-        if config.logging.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(run_dir / "tensorboard"), purge_step=start_step if resume else None)
-
-    def loader_for(dataset: CropDataset, sampler: Any, batch_size: int) -> DataLoader:
-        workers = config.dataset.num_workers
-        # A private generator keeps the DataLoader from drawing on torch's global RNG (dropout),
-        # which would make a resumed run differ from an uninterrupted one.
-        return DataLoader(
-            dataset,
-            batch_size=batch_size,
-            sampler=sampler,
-            num_workers=workers,
-            collate_fn=collate_samples,
-            drop_last=True,
-            pin_memory=device.type == "cuda",
-            persistent_workers=False,
-            generator=torch.Generator().manual_seed(sched.seed),
-            prefetch_factor=2 if workers else None,
-        )
-
-    def save(step: int) -> None:
-        payload = {
-            "model_state_dict": model.state_dict(),
-            "optimizer_state_dict": optimizer.state_dict(),
-            "scaler_state_dict": scaler.state_dict(),
-            "step": int(step),
-            "rng": rng_state_to_dict(),
-            "meta": meta,
-        }
-        save_checkpoint(ckpt_dir / f"step_{step:08d}.pt", payload)
-        prune_checkpoints(ckpt_dir, sched.keep_last)
-
-    def validate(step: int) -> None:
-        if not val_records or not dist.is_main:
-            return
-        n_val = min(len(val_records), config.dataset.val_max_samples)
-        val_set = CropDataset(
-            val_source, val_records, config.dataset, obj_ids, False, sched.seed, builder, n_bits, length=n_val
-        )
-        val_batch = min(local_batch, n_val)
-        metrics = evaluate(
-            model, loader_for(val_set, range(n_val), val_batch), config, n_objects, device, sched.val_batches
-        )
-        if sched.select != "last":
-            best_path = run_dir / "model_best.pt"
-            previous = torch.load(best_path, map_location="cpu", weights_only=True)["score"] if best_path.is_file() \
-                else -math.inf
-            if metrics["code_acc"] >= previous:  # ">=" as the original: a later equal score wins
-                payload = {"model_state_dict": model.state_dict(), "step": int(step), "score": metrics["code_acc"],
-                           "meta": {**meta, "selected_step": int(step)}}
-                from hipose_bop.data.io import atomic_write
-
-                with atomic_write(best_path, "wb") as handle:
-                    torch.save(payload, handle)
-        if val_log is not None:
-            val_log.write({"step": step, **metrics})
-        if writer is not None:
-            for key, value in metrics.items():
-                writer.add_scalar(f"val/{key}", value, step)
-
-    sampler = StepSampler(start_step, sched.iterations, local_batch, dist.rank, dist.world_size)
-    bar = tqdm(
-        total=sched.iterations,
-        initial=start_step,
-        disable=not (dist.is_main and config.logging.progress),
-        desc=run_dir.name,
-        dynamic_ncols=True,
-    )
-    model.train()
-    step = start_step
-    t_last, n_last = time.perf_counter(), 0
-    if step < sched.iterations:
-        for batch in loader_for(train_set, sampler, local_batch):
-            batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-            terms = train_step(train_model, batch, optimizer, scaler, config, n_objects, device)
-            step += 1
-            n_last += local_batch * dist.world_size
-            if dist.is_main and (step % sched.log_every == 0 or step == sched.iterations):
-                now = time.perf_counter()
-                speed = n_last / max(now - t_last, 1e-9)
-                t_last, n_last = now, 0
-                row = {
-                    "step": step,
-                    "loss": float(terms.total),
-                    "loss_mask": float(terms.mask),
-                    "loss_code": float(terms.code),
-                    "lr": optimizer.param_groups[0]["lr"],
-                    "samples_per_s": speed,
-                }
-                if train_log is not None:
-                    train_log.write(row)
-                if writer is not None:
-                    for key in ("loss", "loss_mask", "loss_code", "samples_per_s"):
-                        writer.add_scalar(f"train/{key}", row[key], step)
-                bar.set_postfix(loss=f"{row['loss']:.4f}", sps=f"{speed:.1f}")
-            bar.update(1)
-            if step % sched.val_every == 0 or step == sched.iterations:
-                validate(step)
-            if step % sched.checkpoint_every == 0 or step == sched.iterations:
-                if dist.is_main:
-                    save(step)
-                if dist.enabled:
-                    torch.distributed.barrier()
-            if step >= sched.iterations:
-                break
-    bar.close()
-    if writer is not None:
-        writer.close()
-    if dist.is_main:
-        final = {"model_state_dict": model.state_dict(), "step": step, "meta": meta}
-        if sched.select != "last" and (run_dir / "model_best.pt").is_file():
-            best = torch.load(run_dir / "model_best.pt", map_location="cpu", weights_only=True)
-            final = {"model_state_dict": best["model_state_dict"], "step": int(best["step"]), "meta": best["meta"]}
-        tmp = run_dir / ".model_final.pt.tmp"
-        torch.save(final, tmp)
-        os.replace(tmp, run_dir / "model_final.pt")
-    return run_dir
+    return Trainer(config, obj_ids, model_factory=model_factory, source=source).run(resume=resume)

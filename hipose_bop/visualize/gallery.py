@@ -24,10 +24,12 @@ import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
+from matplotlib import colormaps
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from hipose_bop.data import BopDataset, atomic_write
 from hipose_bop.data.io import save_png_atomic
@@ -159,7 +161,8 @@ def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
     views = []
     if len(errors):
         keys = ["scene_id", "im_id", "obj_id", "est_id"]
-        for (scene_id, im_id, obj_id, est_id), rows in errors.groupby(keys, sort=True):
+        for key, rows in errors.groupby(keys, sort=True):
+            scene_id, im_id, obj_id, est_id = cast(tuple[Any, Any, Any, Any], key)  # one value per grouping key
             if cfg.obj_ids is not None and int(obj_id) not in cfg.obj_ids:
                 continue
             est = groups[(int(scene_id), int(im_id), int(obj_id))][int(est_id)]
@@ -183,8 +186,6 @@ def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
 
 def contour_mask(mask: NDArray[np.bool_], width_px: int = 2) -> NDArray[np.bool_]:
     """(H, W) inner band of a silhouette: mask pixels within width_px (chessboard) of its outside."""
-    from scipy import ndimage
-
     mask = np.asarray(mask, dtype=bool)
     inner = ndimage.binary_erosion(mask, structure=np.ones((3, 3), bool), iterations=width_px, border_value=0)
     return mask & ~inner
@@ -197,8 +198,6 @@ def _paint(image: NDArray[np.uint8], where: NDArray[np.bool_], color: tuple[int,
 def _depth_heat_map(rgb: NDArray[np.uint8], est_depth_mm: NDArray[np.float32], sensor_depth_mm: NDArray[np.float32],
                     range_mm: float) -> NDArray[np.uint8]:
     """(H, W, 3): estimate depth minus sensor depth where both exist, coolwarm over [-range, range]."""
-    from matplotlib import colormaps
-
     grey = (0.5 * rgb.astype(np.float32).mean(axis=2, keepdims=True)).repeat(3, axis=2).astype(np.uint8)
     out = grey
     rendered = est_depth_mm > 0
@@ -364,7 +363,7 @@ def visualize_results(
     computed); pictures go to ``out_dir/images/<scene>_<im>.png`` and the error numbers of each row to
     ``out_dir/errors/<scene>_<im>.json``. Returns the gallery path and its rows.
     """
-    from hipose_bop.render import Renderer
+    from hipose_bop.render import Renderer  # lazy: the OpenGL/EGL stack loads only where something is rendered
 
     cfg = config or VisualizeConfig()
     results_csv = Path(results_csv)

@@ -9,7 +9,7 @@ pycocotools (github.com/MartinSmeyer/cocoapi) and ``bop_toolkit_lib``:
         --bop-toolkit PATH/bop_toolkit --venv PATH/venv [--cocoapi PATH/cocoapi] --out tests/data/oracle/coco
 
 What it does:
-1. generates a small demo dataset (2 test scenes x 3 images, seeded) with ``hipose_bop.data.demo`` and
+1. generates a small demo dataset (2 test scenes x 3 images, seeded) with ``hipose_bop.synth`` and
    perturbs its annotations so every rule is exercised: three GT instances get visib_fract < 0.1
    (ignored), one visible mask is emptied (instance skipped), one image is dropped from the targets;
 2. writes a seeded, perturbed COCO results file: jittered boxes and masks, missed instances, false
@@ -46,7 +46,7 @@ SCENE_FILES = ("scene_gt.json", "scene_gt_info.json", "scene_camera.json")
 
 
 def _demo_config(seed: int):  # noqa: ANN202 - DemoConfig imported lazily
-    from hipose_bop.data.demo import DemoConfig
+    from hipose_bop.synth import DemoConfig
 
     return DemoConfig(name="demo", seed=seed, n_train_scenes=0, train_images_per_scene=0, n_test_scenes=2,
                       test_images_per_scene=3, instances_per_object=(1, 2), n_distractors=(2, 3),
@@ -218,7 +218,7 @@ def main() -> int:
     args = parser.parse_args()
 
     from hipose_bop.data import BopDataset
-    from hipose_bop.data.demo import generate_demo_dataset
+    from hipose_bop.synth import generate_demo_dataset
 
     python = args.venv / "bin" / "python"
     commands: list[str] = []

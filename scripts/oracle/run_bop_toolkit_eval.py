@@ -302,7 +302,7 @@ def main() -> int:
     (out / "targets" / "expected").mkdir(parents=True, exist_ok=True)
     shutil.copy2(targets19, out / "targets" / "expected" / "test_targets_bop19.json")
     # BOP24 targets: ours (the toolkit has no BOP24 mode in enumerate_test_targets.py).
-    run([sys.executable, "-m", "hipose_bop", "targets", "--task", "bop24", "--dataset-root", str(fixture_ds.parent),
+    run([sys.executable, "-m", "hipose_bop", "targets", "--task", "bop24", "--datasets-root", str(fixture_ds.parent),
          "--dataset", "demo"])
     shutil.copy2(fixture_ds / "test_targets_bop24.json", tk_root / "demo" / "test_targets_bop24.json")
 

@@ -17,7 +17,7 @@ def test_subcommands_registered() -> None:
 
 def test_code_labels_and_plot_cli(lmo_copy, tmp_path, capsys) -> None:
     root = str(lmo_copy.root)
-    base = ["--dataset-root", root, "--dataset", "lmo"]
+    base = ["--datasets-root", root, "--dataset", "lmo"]
     labels = ["code-labels", *base, "--split", "test", "--obj-ids", "5"]
     assert cli_main(labels) == 2  # no encoding yet: a clear error, not a crash
     assert "encoding file not found" in capsys.readouterr().err
@@ -44,7 +44,7 @@ def test_import_codes_cli(lmo_copy) -> None:
     folder = lmo_copy.path / "models_GT_color"
     write_gt_color_ply(folder / "obj_000005.ply", enc, binary=True)
     write_corres_points_txt(folder / "Class_CorresPoint000005.txt", enc.code_points_mm)
-    args = ["import-codes", "--dataset-root", str(lmo_copy.root), "--dataset", "lmo", "--obj-ids", "5", "--bits", "8"]
+    args = ["import-codes", "--datasets-root", str(lmo_copy.root), "--dataset", "lmo", "--obj-ids", "5", "--bits", "8"]
     assert cli_main(args) == 0
     imported = load_dataset_encoding(lmo_copy, 5)  # tied to the current model: not stale
     assert imported.seed == -1 and imported.source_kind == "eval"

@@ -154,7 +154,7 @@ def test_deterministic_encoding(lmo_dataset) -> None:
 
 
 def test_cli_encode(lmo_copy, capsys) -> None:
-    args = ["encode", "--dataset-root", str(lmo_copy.root), "--dataset", "lmo", "--obj-ids", "5", "--bits", "8",
+    args = ["encode", "--datasets-root", str(lmo_copy.root), "--dataset", "lmo", "--obj-ids", "5", "--bits", "8",
             "--corres-txt"]
     assert cli_main(args) == 0
     assert encoding_path(lmo_copy.path, 5).is_file()

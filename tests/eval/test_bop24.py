@@ -142,7 +142,7 @@ def test_cli_evaluate_bop24_and_bad_targets(tmp_path: Path, capsys: pytest.Captu
     root = tmp_path / "root"
     shutil.copytree(ORACLE / "datasets" / "demo", root / "demo")
     csv = save_bop19_csv_atomic(tmp_path / "gt_demo-test.csv", load_bop19_csv(ORACLE / "results" / "gt_demo-test.csv"))
-    assert main(["evaluate", "--task", "bop24", str(csv), "--dataset-root", str(root), "--quiet",
+    assert main(["evaluate", "--task", "bop24", str(csv), "--datasets-root", str(root), "--quiet",
                  "--out", str(tmp_path / "ev")]) == 0
     scores = json.loads((tmp_path / "ev" / "scores_bop24.json").read_text())
     assert scores["bop24_mAP"] == 1.0 and scores["bop24_mAP_mssd_mm"] == 1.0
@@ -150,7 +150,7 @@ def test_cli_evaluate_bop24_and_bad_targets(tmp_path: Path, capsys: pytest.Captu
     assert set(details["ap"]) == {"mssd", "mssd_mm", "mspd"}
     capsys.readouterr()
     (root / "demo" / "test_targets_bop24.json").write_text('[{"scene_id": 0}]')
-    assert main(["evaluate", "--task", "bop24", str(csv), "--dataset-root", str(root), "--quiet",
+    assert main(["evaluate", "--task", "bop24", str(csv), "--datasets-root", str(root), "--quiet",
                  "--out", str(tmp_path / "ev2")]) == 2
     err = capsys.readouterr().err
     assert "test_targets_bop24.json" in err and "target 0" in err

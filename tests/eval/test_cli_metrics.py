@@ -31,13 +31,13 @@ def test_merge_and_evaluate(tmp_path: Path, test_data_dir: Path, lmo_frame_root:
     assert main(["merge-results", str(a), str(b), "-o", str(merged)]) == 0
     assert {e.time_s for e in load_bop19_csv(merged)} == {2.0}  # per-image sum over the two files
     capsys.readouterr()
-    assert main(["evaluate", str(merged), "--dataset-root", str(lmo_frame_root), "--workers", "1", "--quiet",
+    assert main(["evaluate", str(merged), "--datasets-root", str(lmo_frame_root), "--workers", "1", "--quiet",
                  "--out", str(tmp_path / "ev"), "--literature", "paper"]) == 0
     out = capsys.readouterr().out
     assert '"bop19_average_recall": 1.0' in out and "ADD(-S)<0.1d recall [paper]: mean 1.0000" in out
     scores = json.loads((tmp_path / "ev" / "scores_bop19.json").read_text())
     assert scores["bop19_average_time_per_image"] == 2.0
-    assert main(["evaluate", str(tmp_path / "missing_lmo-test.csv"), "--dataset-root", str(lmo_frame_root),
+    assert main(["evaluate", str(tmp_path / "missing_lmo-test.csv"), "--datasets-root", str(lmo_frame_root),
                  "--quiet"]) == 2
 
 
@@ -76,7 +76,7 @@ def test_evaluate_literature_options(tmp_path: Path, test_data_dir: Path, lmo_fr
     rows = [e for e in load_bop19_csv(test_data_dir / "lmo_test_gt_bop19.csv") if (e.scene_id, e.im_id) == (2, 3)]
     low = save_bop19_csv_atomic(tmp_path / "low_lmo-test.csv", [type(e)(e.scene_id, e.im_id, e.obj_id, 0.4, e.R,
                                                                          e.t_mm, e.time_s) for e in rows])
-    common = ["evaluate", str(low), "--dataset-root", str(lmo_frame_root), "--workers", "1", "--quiet",
+    common = ["evaluate", str(low), "--datasets-root", str(lmo_frame_root), "--workers", "1", "--quiet",
               "--literature", "paper"]
     capsys.readouterr()
     assert main([*common, "--out", str(tmp_path / "a")]) == 0  # score 0.4 < 0.5: dropped as in test.py

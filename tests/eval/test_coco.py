@@ -230,7 +230,7 @@ def test_compare_detections_on_demo(tmp_path: Path, dataset_root: Path, capsys: 
     assert text.count("\n| ") == 4 and "| gtboxes_demo-test | 100.0 |" in text
 
     out = tmp_path / "table.json"
-    assert main(["compare-detections", str(exact), str(noisy), "--dataset-root", str(dataset_root),
+    assert main(["compare-detections", str(exact), str(noisy), "--datasets-root", str(dataset_root),
                  "--names", "gt,noisy", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "| gt | 100.0 |" in printed and json.loads(out.read_text())["detectors"][1]["name"] == "noisy"
@@ -259,12 +259,12 @@ def test_real_detection_files_on_a_dataset_they_do_not_cover(dataset_root: Path)
 def test_cli_evaluate_coco(tmp_path: Path, dataset_root: Path, capsys: pytest.CaptureFixture[str]) -> None:
     results = tmp_path / RESULTS.name
     shutil.copy2(RESULTS, results)
-    assert main(["evaluate-coco", str(results), "--dataset-root", str(dataset_root), "--ann-type", "segm"]) == 0
+    assert main(["evaluate-coco", str(results), "--datasets-root", str(dataset_root), "--ann-type", "segm"]) == 0
     written = tmp_path / "perturbed_demo-test" / "scores_bop22_coco_segm.json"
     expected = json.loads((ORACLE / "expected" / "scores_bop22_coco_segm.json").read_text())
     assert json.loads(written.read_text()) == pytest.approx(expected, abs=1e-6)
     assert "obj   1: AP" in capsys.readouterr().out
     bad = _write(tmp_path / "bad_demo-test.json", [{"scene_id": 0}])
-    assert main(["evaluate-coco", str(bad), "--dataset-root", str(dataset_root)]) == 2
+    assert main(["evaluate-coco", str(bad), "--datasets-root", str(dataset_root)]) == 2
     err = capsys.readouterr().err
     assert "record 0" in err and "Traceback" not in err

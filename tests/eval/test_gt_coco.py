@@ -83,7 +83,7 @@ def test_all_gt_keeps_every_image(dataset_root: Path) -> None:
 
 
 def test_cli_gt_coco(dataset_root: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["gt-coco", "--dataset-root", str(dataset_root), "--dataset", "demo", "--split", "test"]) == 0
+    assert main(["gt-coco", "--datasets-root", str(dataset_root), "--dataset", "demo", "--split", "test"]) == 0
     assert "scene_gt_coco.json" in capsys.readouterr().out
-    assert main(["gt-coco", "--dataset-root", str(dataset_root), "--dataset", "demo", "--targets", "nope.json"]) == 2
+    assert main(["gt-coco", "--datasets-root", str(dataset_root), "--dataset", "demo", "--targets", "nope.json"]) == 2
     assert "nope.json" in capsys.readouterr().err

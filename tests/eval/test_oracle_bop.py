@@ -122,7 +122,7 @@ def test_targets_bop19_match_the_toolkit(tmp_path: Path) -> None:
     shutil.copytree(ROOT / "demo", root / "demo")
     from hipose_bop.cli import main
 
-    assert main(["targets", "--task", "bop19", "--dataset-root", str(root), "--dataset", "demo"]) == 0
+    assert main(["targets", "--task", "bop19", "--datasets-root", str(root), "--dataset", "demo"]) == 0
     written = json.loads((root / "demo" / "test_targets_bop19.json").read_text(), object_pairs_hook=list)
     assert written == expected
 

@@ -31,7 +31,7 @@ def test_bop24_targets_are_the_images_of_the_bop19_targets(tmp_path: Path) -> No
     root = tmp_path / "root"
     shutil.copytree(DEMO, root / "demo")
     (root / "demo" / "test_targets_bop24.json").unlink()
-    assert main(["targets", "--task", "bop24", "--dataset-root", str(root), "--dataset", "demo"]) == 0
+    assert main(["targets", "--task", "bop24", "--datasets-root", str(root), "--dataset", "demo"]) == 0
     assert json.loads((root / "demo" / "test_targets_bop24.json").read_text()) == t24
     assert load_targets_bop24(root / "demo" / "test_targets_bop24.json") == images
     # A BOP19 file works as BOP24 targets too (the toolkit reads only scene_id and im_id).
@@ -54,5 +54,5 @@ def test_targets_need_gt_info(tmp_path: Path, capsys: pytest.CaptureFixture) -> 
     root = tmp_path / "root"
     shutil.copytree(DEMO, root / "demo")
     (root / "demo" / "test" / "000001" / "scene_gt_info.json").unlink()
-    assert main(["targets", "--dataset-root", str(root), "--dataset", "demo"]) == 2
+    assert main(["targets", "--datasets-root", str(root), "--dataset", "demo"]) == 2
     assert "scene_gt_info.json" in capsys.readouterr().err

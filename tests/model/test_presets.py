@@ -44,5 +44,5 @@ def test_bad_config_values(changes: dict, match: str) -> None:
 
 
 def test_from_dict_rejects_unknown_fields() -> None:
-    with pytest.raises(ValueError, match="unknown field"):
+    with pytest.raises(ValueError, match="unknown key 'dropout'"):
         NetworkConfig.from_dict({"backbone": "convnext_tiny", "dropout": 0.5})

@@ -58,7 +58,7 @@ def test_export_load_and_sha(tmp_path: Path, training_run: Path, network_cache) 
     first = next(iter(reference))
     torch.testing.assert_close(model.state_dict()[first], shipped.state_dict[first])
     # The file is also a training-checkpoint layout: the trained-network loader reads it.
-    from hipose_bop.train.export import load_trained_network
+    from hipose_bop.model.loading import load_trained_network
 
     assert load_trained_network(out).obj_ids == [1]
 

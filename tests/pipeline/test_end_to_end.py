@@ -15,10 +15,10 @@ from hipose_bop.cli import main as cli_main
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     from hipose_bop.data import BopDataset
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
     from hipose_bop.detections import save_detections_dict_atomic
     from hipose_bop.encoding import cache_code_labels, encode_dataset
     from hipose_bop.pipeline import RunConfig, load_run_detections, run
+    from hipose_bop.synth import DemoConfig, generate_demo_dataset
     from hipose_bop.train import load_config, train
 
     root = tmp_path_factory.mktemp("e2e")
@@ -82,8 +82,8 @@ def test_predictions_are_redone_when_the_weights_change(tiny_run: dict, tmp_path
     import torch
 
     from hipose_bop.data import BopDataset
+    from hipose_bop.model.loading import load_trained_network
     from hipose_bop.pipeline import load_run_detections, predict_split
-    from hipose_bop.train.export import load_trained_network
 
     dataset = BopDataset(tiny_run["datasets"], "demo")
     detections = load_run_detections(dataset, "test", "gt", gt_jitter_seed=0)
@@ -105,7 +105,7 @@ def test_cli_check_submission_and_evaluate(tiny_run: dict, capsys: pytest.Captur
     assert cli_main(["check-submission", str(path)]) == 0
     assert "OK" in capsys.readouterr().out
     out_dir = tiny_run["root"] / "scores_cli"
-    assert cli_main(["evaluate", str(path), "--dataset-root", str(tiny_run["datasets"]), "--out", str(out_dir),
+    assert cli_main(["evaluate", str(path), "--datasets-root", str(tiny_run["datasets"]), "--out", str(out_dir),
                      "--workers", "1", "--quiet"]) == 0
     assert (out_dir / "scores_bop19.json").is_file() or any(out_dir.rglob("scores_bop19.json"))
 

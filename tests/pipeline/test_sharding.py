@@ -93,9 +93,9 @@ def _csv_rows_without_time(path: Path) -> list[list[str]]:
 @pytest.mark.slow
 def test_torchrun_two_cpu_ranks_equal_one_process(tmp_path: Path) -> None:
     from hipose_bop.data import BopDataset
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
     from hipose_bop.encoding import encode_dataset
     from hipose_bop.pipeline import RunConfig, load_image_predictions, run
+    from hipose_bop.synth import DemoConfig, generate_demo_dataset
 
     datasets = tmp_path / "datasets"
     generate_demo_dataset(datasets, DemoConfig.preset("tiny", obj_ids=(1, 5), n_distractors=(0, 1), seed=3),

@@ -63,7 +63,7 @@ def cli(capsys: pytest.CaptureFixture) -> Callable[..., CliResult]:
 def demo_root_ro(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny generated demo dataset (6 objects, 1 test scene of 2 images), made once per session.
     Read-only by convention: tests that modify it take :func:`demo_root` (a copy)."""
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
+    from hipose_bop.synth import DemoConfig, generate_demo_dataset
 
     root = tmp_path_factory.mktemp("reliability_demo")
     generate_demo_dataset(root, DemoConfig.preset("tiny", seed=7, instances_per_object=(1, 2)), progress=False)

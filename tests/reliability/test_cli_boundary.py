@@ -89,7 +89,7 @@ def test_non_utf8_inputs_name_their_file(tmp_path: Path, lmo_root: Path, cli: Ca
         (runs, ("reproduce-tables", "--runs", runs, "--results", tmp_path / "r", "--reports", tmp_path / "rep")),
         (targets, ("detections", dets, "--targets", targets)),
         (csv_a, ("merge-results", csv_a, "-o", tmp_path / "m_lmo-test.csv")),
-        (csv_a, ("evaluate", csv_a, "--dataset-root", lmo_root, "--quiet")),
+        (csv_a, ("evaluate", csv_a, "--datasets-root", lmo_root, "--quiet")),
     ]
     before = snapshot(tmp_path)
     for path, args in cases:

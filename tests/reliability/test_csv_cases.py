@@ -62,7 +62,7 @@ def test_malformed_csv_refused_everywhere(case: str, content: bytes, fragment: s
     where = f"{csv}:{line}" if line is not None else str(csv)
     assert where in checked.out and fragment in checked.out, checked.out
 
-    evaluated = cli("evaluate", csv, "--dataset-root", lmo_root, "--workers", "1", "--quiet")
+    evaluated = cli("evaluate", csv, "--datasets-root", lmo_root, "--workers", "1", "--quiet")
     assert evaluated.rc == 2, evaluated.err
     err_lines = [ln for ln in evaluated.err.splitlines() if ln.strip()]
     assert len(err_lines) == 1 and str(csv) in err_lines[0] and "Traceback" not in evaluated.err, evaluated.err
@@ -76,7 +76,7 @@ def test_allow_non_rotation_turns_the_refusal_into_a_warning(tmp_path: Path, lmo
     checked = cli("check-submission", csv, "--allow-non-rotation")
     assert checked.rc == 0 and "warning:" in checked.out and "det(R)" in checked.out and "OK" in checked.out
     out = tmp_path / "ev"
-    evaluated = cli("evaluate", csv, "--dataset-root", lmo_root, "--workers", "1", "--quiet", "--out", out,
+    evaluated = cli("evaluate", csv, "--datasets-root", lmo_root, "--workers", "1", "--quiet", "--out", out,
                     "--allow-non-rotation")
     assert evaluated.rc == 0, evaluated.err
     assert "warning:" in evaluated.err and "non-rotation" in evaluated.err
@@ -94,7 +94,7 @@ def test_directory_as_csv(tmp_path: Path, lmo_root: Path, cli: Callable[..., Cli
     before = snapshot(tmp_path)
     checked = cli("check-submission", folder)
     assert checked.rc == 1 and "is a folder" in checked.out
-    evaluated = cli("evaluate", folder, "--dataset-root", lmo_root, "--quiet")
+    evaluated = cli("evaluate", folder, "--datasets-root", lmo_root, "--quiet")
     assert evaluated.rc == 2 and str(folder) in evaluated.err and "Traceback" not in evaluated.err
     merged = cli("merge-results", folder, "-o", tmp_path / "m_lmo-test.csv")
     assert merged.rc == 2 and str(folder) in merged.err and "Traceback" not in merged.err

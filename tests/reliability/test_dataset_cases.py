@@ -133,7 +133,7 @@ def test_malformed_dataset_file_refused(case: str, breaker: Callable[[Path], Non
                                         cli: Callable[..., CliResult]) -> None:
     breaker(lmo_root)
     before = snapshot(tmp_path)
-    result = cli("evaluate", gt_csv, "--dataset-root", lmo_root, "--workers", "1", "--quiet",
+    result = cli("evaluate", gt_csv, "--datasets-root", lmo_root, "--workers", "1", "--quiet",
                  "--out", tmp_path / "out")
     assert result.rc == 2, result.err
     lines = [ln for ln in result.err.splitlines() if ln.strip()]

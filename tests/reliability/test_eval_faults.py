@@ -23,7 +23,7 @@ def _ar(out: Path) -> float:
 
 
 def _evaluate(cli: Callable[..., CliResult], csv: Path, root: Path, out: Path, *extra: str) -> CliResult:
-    return cli("evaluate", csv, "--dataset-root", root, "--workers", "1", "--quiet", "--out", out, *extra)
+    return cli("evaluate", csv, "--datasets-root", root, "--workers", "1", "--quiet", "--out", out, *extra)
 
 
 def _edit(path: Path, edit: Callable[[object], None]) -> None:

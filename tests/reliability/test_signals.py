@@ -128,7 +128,7 @@ def test_signal_during_evaluate_with_workers(sig: signal.Signals, group: bool, r
                                              multi_image_lmo: tuple[Path, Path], tmp_path: Path) -> None:
     root, csv = multi_image_lmo
     out = tmp_path / "ev"
-    proc = subprocess.Popen(_cli("evaluate", csv, "--dataset-root", root, "--workers", "2", "--quiet", "--out", out),
+    proc = subprocess.Popen(_cli("evaluate", csv, "--datasets-root", root, "--workers", "2", "--quiet", "--out", out),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, env=_env())
     # Signal once both spawn workers exist (plus the resource tracker), i.e. mid-evaluation.
     _wait_for(lambda: len(_children(proc.pid)) >= 3, proc)

@@ -15,7 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from solvers_synthetic import synthetic_encoding  # noqa: E402
 
-from hipose_bop.encoding.tables import build_region_tables  # noqa: E402
+from hipose_bop.encoding.regions import build_region_tables  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -188,6 +188,21 @@ def test_fitted_preset_from_assets(tmp_path, monkeypatch):
     assert get_preset("paper_lmo").name == "paper_lmo"  # shipped parametric presets come first
     with pytest.raises(ValueError, match="demo_network"):
         get_preset("nope")
+    # What a table says of its error model: the file's own account, else the file's name.
+    assert simulate.preset_provenance("demo_network") == "error model read from sim_demo_network.json"
+    path.write_text(json.dumps({"config": config_to_dict(known_config(12.0)), "how_fitted": "fitted to X"}))
+    assert simulate.preset_provenance("demo_network") == "fitted to X"
+    assert get_preset("demo_network") == known_config(12.0)
+    assert "calibrated on the real LM-O can frame" in simulate.preset_provenance("paper_lmo")
+
+
+def test_shipped_fitted_presets_load() -> None:
+    """The presets fitted to the shipped demo network (benchmarks/bench_demo_network.py --write-presets)."""
+    from hipose_bop.solvers import simulate
+
+    for name in ("demo_network", "paper_lmo_fitted"):
+        assert get_preset(name).name == name
+        assert "fitted" in simulate.preset_provenance(name) or "bisected" in simulate.preset_provenance(name)
 
 
 def test_fit_per_object_and_per_object_simulation(scenes, sim_obj):

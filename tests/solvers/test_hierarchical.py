@@ -146,7 +146,7 @@ def test_bad_input_type(tables):
     with pytest.raises(ValueError, match="Prediction or a tuple"):
         solve_hierarchical([1, 2, 3], tables)
     with pytest.raises(ValueError, match="16-bit"):
-        from hipose_bop.encoding.tables import build_region_tables
+        from hipose_bop.encoding.regions import build_region_tables
 
         solve_hierarchical((np.zeros((5, 3)), np.zeros(5), np.zeros((5, 16))), build_region_tables(np.zeros((8, 3)), 3))
 

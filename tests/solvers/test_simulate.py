@@ -11,7 +11,7 @@ import pytest
 from hipose_bop.geometry import random_rotations, rotation_angle_deg
 from hipose_bop.solvers import SolverObject, solve
 from hipose_bop.solvers.simulate import (
-    PRESETS,
+    SIMULATION_PRESETS,
     SimulationConfig,
     depth_to_box_points,
     get_preset,
@@ -91,7 +91,7 @@ def test_depth_noise_and_dropout(scene, sim_obj):
 
 
 def test_presets_and_bad_input(scene, sim_obj):
-    assert set(PRESETS) >= {"clean", "mild", "paper_lmo", "heavy"}
+    assert set(SIMULATION_PRESETS) >= {"clean", "mild", "paper_lmo", "heavy"}
     with pytest.raises(ValueError, match="unknown simulation preset"):
         get_preset("nope")
     with pytest.raises(ValueError, match="flip_max"):

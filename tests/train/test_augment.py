@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hipose_bop.model.augment import augment_color, augment_depth_megapose, jitter_box_xywh
+from hipose_bop.detections import jitter_boxes_xywh
+from hipose_bop.model.augment import augment_color, augment_depth_megapose
 
 
 def _image(seed: int = 0) -> np.ndarray:
@@ -45,7 +46,8 @@ def test_depth_augmentation_keeps_invalid_pixels() -> None:
 
 def test_box_jitter_ranges() -> None:
     rng = np.random.default_rng(0)
-    boxes = np.array([jitter_box_xywh((100, 50, 40, 20), rng) for _ in range(500)])
+    boxes = np.array([jitter_boxes_xywh((100, 50, 40, 20), rng, 0.25, 0.25, same_scale=True, padding=1.5,
+                                        integer=True)[0] for _ in range(500)])
     assert boxes.dtype.kind == "i"
     # size = int(w * s * 1.5), s in [0.75, 1.25]; centre shift within 0.25 * (w, h).
     assert boxes[:, 2].min() >= int(40 * 0.75 * 1.5) and boxes[:, 2].max() <= int(40 * 1.25 * 1.5)
@@ -53,4 +55,4 @@ def test_box_jitter_ranges() -> None:
     assert np.all(np.abs(cx - 120) <= 0.25 * 40 + 1)
     assert boxes[:, 2].std() > 3
     with pytest.raises(ValueError, match="positive"):
-        jitter_box_xywh((0, 0, 0, 5), rng)
+        jitter_boxes_xywh((0, 0, 0, 5), rng, same_scale=True, padding=1.5, integer=True)

@@ -52,7 +52,7 @@ def test_wrong_types_and_values() -> None:
         dict_to_config({"loss": {"kind": "mse"}})
     with pytest.raises(ValueError, match=r"dataset\.obj_ids\[1\]"):
         dict_to_config({"dataset": {"obj_ids": [1, "x"]}})
-    with pytest.raises(ValueError, match="must be a mapping"):
+    with pytest.raises(ValueError, match="dataset: expected a mapping"):
         dict_to_config({"dataset": 3})
 
 

@@ -12,13 +12,13 @@ import torch
 from scipy.spatial import cKDTree
 
 from hipose_bop.data import BopDataset
+from hipose_bop.encoding.labels import codes_to_bits
 from hipose_bop.geometry import project_points, transform_points
 from hipose_bop.model.inputs import (
     N_POINTS,
     EmptyCropError,
     K_to_crop_K,
     box_to_square_box,
-    code_image_to_bits,
     crop_inputs_to_network_dict,
     crop_square_resize,
     depth_mm_to_xyz_m,
@@ -103,11 +103,12 @@ def test_sampling_determinism_wrap_and_empty() -> None:
 
 
 def test_code_bits_msb_first() -> None:
-    bits = code_image_to_bits(np.array([0x8001, 0, 0xFFFF]), 16)
+    # The pipeline's code_gt (n_bits, N) float32 is encoding.codes_to_bits (N, n_bits) transposed.
+    bits = codes_to_bits(np.array([0x8001, 0, 0xFFFF]), 16).T.astype(np.float32)
     assert bits.shape == (16, 3) and bits.dtype == np.float32
     assert bits[0, 0] == 1 and bits[15, 0] == 1 and bits[1:15, 0].sum() == 0
     assert bits[:, 1].sum() == 0 and bits[:, 2].sum() == 16
-    assert code_image_to_bits(np.array([-1])).sum() == 0  # RGBA-label background = original code 0
+    assert codes_to_bits(np.array([-1])).sum() == 0  # RGBA-label background = original code 0
 
 
 def test_rgb_tensor_normalisation() -> None:
@@ -190,4 +191,5 @@ def test_network_dict_batches_with_index_builder(lmo_frame_root: Path) -> None:
         assert tuple(batch[key].shape) == (2, *shape), key
     # cld_xyz0 is the sampled cloud itself.
     torch.testing.assert_close(batch["cld_xyz0"][0], batch["cld_rgb_nrm"][0, :3].T)
-    assert torch.all(batch["code_gt"][:, :, 0] == torch.tensor(code_image_to_bits(np.array([0xABCD]))[:, 0]))
+    expected_bits = torch.tensor(codes_to_bits(np.array([0xABCD]))[0], dtype=torch.float32)
+    assert torch.all(batch["code_gt"][:, :, 0] == expected_bits)

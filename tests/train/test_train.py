@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 import torch
 
+from hipose_bop.model.loading import load_trained_network, make_point_index_builder
+from hipose_bop.model.placement import distributed_from_env
 from hipose_bop.train.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
 from hipose_bop.train.config import TrainConfig, dict_to_config
 from hipose_bop.train.dataset import (
@@ -17,11 +19,9 @@ from hipose_bop.train.dataset import (
     CropDataset,
     StepSampler,
     collate_samples,
-    make_point_index_builder,
     split_train_val,
 )
-from hipose_bop.train.export import load_trained_network
-from hipose_bop.train.loop import build_model, distributed_from_env, train, train_step
+from hipose_bop.train.loop import Trainer, build_model, train, train_step
 
 
 def small_config(root: Path, out_dir: Path, **schedule: int) -> TrainConfig:
@@ -67,7 +67,8 @@ def test_dataset_samples_are_seeded_and_labelled(synth_root: Path, tmp_path: Pat
         (r.scene_id, r.im_id) for r in train_recs
     }
     _, net_cfg = build_model(cfg, 1)
-    ds = CropDataset(source, train_recs, cfg.dataset, [1], True, 0, make_point_index_builder(net_cfg))
+    ds = CropDataset(source, train_recs, cfg.dataset, [1], train=True, seed=0,
+                     point_index_builder=make_point_index_builder(net_cfg))
     a, b, c = ds[5], ds[5], ds[6]
     for key in a:
         torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
@@ -81,10 +82,10 @@ def test_dataset_samples_are_seeded_and_labelled(synth_root: Path, tmp_path: Pat
     batch = collate_samples([a, c])
     assert batch["cld_nei_idx0"].shape == (2, 512, 8) and batch["obj_index"].tolist() == [0, 0]
     # Validation samples: GT box padded x1.5, no augmentation, deterministic.
-    val = CropDataset(source, val_recs, cfg.dataset, [1], False, 0, None, length=1)
+    val = CropDataset(source, val_recs, cfg.dataset, [1], train=False, seed=0, length=1)
     torch.testing.assert_close(val[0]["rgb"], val[0]["rgb"], rtol=0, atol=0)
     with pytest.raises(ValueError, match="no training instances"):
-        CropDataset(source, [], cfg.dataset, [1], True, 0)
+        CropDataset(source, [], cfg.dataset, [1], train=True, seed=0)
     missing = dataclasses.replace(cfg.dataset, code_labels_dir="no_such_labels")
     with pytest.raises(FileNotFoundError, match="no_such_labels"):
         BopFrameSource(missing, [1]).code_image(0, 0, 0)
@@ -101,7 +102,8 @@ def test_one_step_lowers_the_loss_on_a_fixed_batch(synth_root: Path, tmp_path: P
     torch.manual_seed(0)
     model, net_cfg = build_model(cfg, 1)
     source = BopFrameSource(cfg.dataset, [1])
-    ds = CropDataset(source, source.instances(), cfg.dataset, [1], True, 0, make_point_index_builder(net_cfg))
+    ds = CropDataset(source, source.instances(), cfg.dataset, [1], train=True, seed=0,
+                     point_index_builder=make_point_index_builder(net_cfg))
     batch = collate_samples([ds[0], ds[1]])
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     scaler = torch.amp.GradScaler("cpu", enabled=False)
@@ -111,11 +113,12 @@ def test_one_step_lowers_the_loss_on_a_fixed_batch(synth_root: Path, tmp_path: P
     def loss_now() -> float:
         torch.manual_seed(1)  # same dropout masks for both measurements
         with torch.no_grad():
-            return float(batch_to_loss(model, batch, cfg, 1)[0].total)
+            return float(batch_to_loss(model, batch, config=cfg, n_objects=1)[0].total)
 
     before = loss_now()
     torch.manual_seed(1)
-    terms = train_step(model, batch, optimizer, scaler, cfg, 1, torch.device("cpu"))
+    terms = train_step(model, batch, optimizer=optimizer, scaler=scaler, config=cfg, n_objects=1,
+                       device=torch.device("cpu"))
     assert float(terms.total) == pytest.approx(before, rel=1e-4)
     assert loss_now() < before
 
@@ -127,12 +130,13 @@ def test_one_network_for_several_objects_reads_its_own_head(synth_root: Path, tm
     torch.manual_seed(0)
     model, net_cfg = build_model(cfg, 2)
     source = BopFrameSource(cfg.dataset, [1])
-    ds = CropDataset(source, source.instances(), cfg.dataset, [1, 7], True, 0, make_point_index_builder(net_cfg))
+    ds = CropDataset(source, source.instances(), cfg.dataset, [1, 7], train=True, seed=0,
+                     point_index_builder=make_point_index_builder(net_cfg))
     batch = collate_samples([ds[0], ds[1]])
     model.eval()
     with torch.no_grad():
         logits = model({k: v for k, v in batch.items() if k not in ("mask_gt", "code_gt", "obj_index")})["logits"]
-        terms, mask_logit, code_logit = batch_to_loss(model, batch, cfg, 2)
+        terms, mask_logit, code_logit = batch_to_loss(model, batch, config=cfg, n_objects=2)
     assert logits.shape == (2, 34, 512)  # 17 head channels per object
     torch.testing.assert_close(mask_logit[:, 0], logits[:, 0])  # obj_index 0 = first block
     torch.testing.assert_close(code_logit, logits[:, 1:17])
@@ -161,6 +165,27 @@ def test_resume_is_bitwise_equal_to_an_uninterrupted_run(synth_root: Path, tmp_p
     assert net.obj_ids == [1] and net.crop_size == 64 and net.n_points == 512 and not net.model.training
     with pytest.raises(ValueError, match="trained for objects"):
         net.logits({}, 2)
+
+
+def test_trainer_methods_resume_and_save(synth_root: Path, tmp_path: Path) -> None:
+    """The Trainer's parts on their own: nothing to resume in a fresh run, a checkpoint and the
+    final model after run(), and resume() of a new Trainer returns the checkpoint's step."""
+    assert Trainer(small_config(synth_root, tmp_path), [1]).resume() == 0
+    run_dir = Trainer(small_config(synth_root, tmp_path, iterations=1), [1]).run()
+    assert (run_dir / "model_final.pt").is_file() and (run_dir / "config.yaml").is_file()
+    trainer = Trainer(small_config(synth_root, tmp_path), [1])
+    assert trainer.resume() == 1 and trainer.local_batch == 2 and trainer.n_bits == 16
+    assert load_checkpoint(trainer.save_checkpoint(1))["meta"]["obj_ids"] == [1]
+    # A final model whose meta or weights do not fit is refused with one line naming the file.
+    final = torch.load(run_dir / "model_final.pt", weights_only=True)
+    torch.save({**final, "meta": {"obj_ids": [1]}}, tmp_path / "no_net_config.pt")
+    with pytest.raises(ValueError, match="no_net_config.pt: 'meta' lacks 'net_config'"):
+        load_trained_network(tmp_path / "no_net_config.pt")
+    state = dict(final["model_state_dict"])
+    state.pop(next(iter(state)))
+    torch.save({**final, "model_state_dict": state}, tmp_path / "short_state.pt")
+    with pytest.raises(ValueError, match="short_state.pt: 'meta' / 'model_state_dict' do not describe a HiPose"):
+        load_trained_network(tmp_path / "short_state.pt")
 
 
 def test_checkpoint_rejects_foreign_files(tmp_path: Path) -> None:

@@ -31,7 +31,7 @@ SHIFT_MM = 100.0
 def demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[tuple[int, int], int]]:
     """A tiny demo dataset and a results CSV: GT poses, except the lowest target object id of each image
     moved 100 mm in x (returned per image)."""
-    from hipose_bop.data.demo import DemoConfig, generate_demo_dataset
+    from hipose_bop.synth import DemoConfig, generate_demo_dataset
 
     root = tmp_path_factory.mktemp("vis") / "datasets"
     generate_demo_dataset(root, DemoConfig.preset("tiny", seed=5), progress=False)
@@ -167,7 +167,7 @@ def test_gallery_shows_the_right_objects_in_the_right_places(demo: tuple[Path, P
 def test_filters_and_cli(demo: tuple[Path, Path, dict], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     root, results, _ = demo
     out = tmp_path / "one"
-    assert main(["visualize", str(results), "--dataset-root", str(root), "--out", str(out), "--obj-id", "1,2,3",
+    assert main(["visualize", str(results), "--datasets-root", str(root), "--out", str(out), "--obj-id", "1,2,3",
                  "--worst", "1", "--quiet", "--cache-dir", str(root.parent / "cache")]) == 0
     assert "1 images" in capsys.readouterr().out
     page = _Page()
@@ -176,7 +176,7 @@ def test_filters_and_cli(demo: tuple[Path, Path, dict], tmp_path: Path, capsys: 
     assert len(data["images"]) == 1 and {e["obj_id"] for e in data["images"][0]["estimates"]} <= {1, 2, 3}
     with pytest.raises(ValueError, match="worst"):
         VisualizeConfig(worst=0)
-    assert main(["visualize", str(results), "--dataset-root", str(root), "--out", str(out), "--max-images", "0"]) == 2
+    assert main(["visualize", str(results), "--datasets-root", str(root), "--out", str(out), "--max-images", "0"]) == 2
 
 
 _DOM_STUB = """

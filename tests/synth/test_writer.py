@@ -14,14 +14,13 @@ import numpy as np
 import pytest
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.demo import (
-    PRESETS,
+from hipose_bop.data.io import load_image
+from hipose_bop.synth import (
     DemoConfig,
     generate_demo_dataset,
     validate_demo_dataset,
     visib_to_targets,
 )
-from hipose_bop.data.io import load_image
 
 # Small but complete: both splits, several instances, distractors.
 TINY = DemoConfig.preset("tiny", seed=7, instances_per_object=(1, 2))
@@ -202,26 +201,6 @@ def test_validate_reports_corruption(demo_root, tmp_path):
     assert validate_demo_dataset(tmp_path / "nowhere")[0].startswith("cannot open the dataset")
 
 
-def test_config_presets_and_bad_input():
-    assert set(PRESETS) >= {"tiny", "default", "medium", "large"}
-    default = DemoConfig.preset("default")
-    assert (default.width, default.height) == (640, 480) and default.K_matrix.shape == (3, 3)
-    assert PRESETS["large"].n_train_scenes * PRESETS["large"].train_images_per_scene >= 10_000
-    assert DemoConfig.preset("default", seed=3).seed == 3
-    with pytest.raises(ValueError, match="unknown demo preset"):
-        DemoConfig.preset("huge")
-    with pytest.raises(ValueError, match=r"DemoConfig.obj_ids"):
-        DemoConfig(obj_ids=(0, 1))
-    with pytest.raises(ValueError, match=r"DemoConfig.K"):
-        DemoConfig(K=(1.0, 2.0))
-    with pytest.raises(ValueError, match=r"DemoConfig.camera_elevation_deg"):
-        DemoConfig(camera_elevation_deg=(30.0, 90.0))
-    with pytest.raises(ValueError, match=r"DemoConfig.depth_scale"):
-        DemoConfig(depth_scale=0.01)  # 3 m would overflow uint16
-    with pytest.raises(ValueError, match="must be a DemoConfig"):
-        generate_demo_dataset(Path("/tmp"), {"seed": 0}, progress=False)  # type: ignore[arg-type]
-
-
 @pytest.mark.slow
 def test_default_preset_builds_fast_and_validates(tmp_path):
     start = time.perf_counter()
@@ -229,27 +208,6 @@ def test_default_preset_builds_fast_and_validates(tmp_path):
     elapsed = time.perf_counter() - start
     assert validate_demo_dataset(tmp_path) == []
     assert elapsed < 120.0, f"default preset took {elapsed:.1f} s"
-
-
-def test_config_from_yaml_and_mapping(tmp_path):
-    from importlib import resources
-
-    study = Path(str(resources.files("hipose_bop") / "configs" / "demo_dataset_study.yaml"))
-    cfg = DemoConfig.from_yaml(study)
-    assert cfg.name == "demo_study" and cfg.instances_per_object == (1, 2)
-    assert cfg.depth_noise.blob_hole_fraction == pytest.approx(0.02)
-    assert cfg.distractor_pool == PRESETS["medium"].distractor_pool  # unspecified fields from the preset
-    assert DemoConfig.from_mapping({"preset": "tiny", "seed": 5}) == DemoConfig.preset("tiny", seed=5)
-    with pytest.raises(ValueError, match=r"unknown DemoConfig field\(s\) \['n_scenes'\]"):
-        DemoConfig.from_mapping({"n_scenes": 3})
-    with pytest.raises(ValueError, match="unknown depth_noise field"):
-        DemoConfig.from_mapping({"depth_noise": {"sigma": 1.0}})
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("- 1\n- 2\n")
-    with pytest.raises(ValueError, match="expected a mapping"):
-        DemoConfig.from_yaml(bad)
-    with pytest.raises(ValueError, match="not found"):
-        DemoConfig.from_yaml(tmp_path / "missing.yaml")
 
 
 def test_validate_recomputation_catches_a_wrong_pose(demo_root, tmp_path):

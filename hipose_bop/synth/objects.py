@@ -12,13 +12,20 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from importlib import resources
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from numpy.typing import NDArray
+from plyfile import PlyData, PlyElement
+from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial.distance import pdist
+from trimesh.triangles import closest_point
 
+from hipose_bop.atomic import atomic_write
 from hipose_bop.data.bop import ContinuousSymmetry, ModelInfo
-from hipose_bop.data.io import atomic_write
+from hipose_bop.geometry import transform_points
 
 __all__ = [
     "DemoObjectSpec",
@@ -79,8 +86,6 @@ class DemoModel:
 
 
 def _pybullet_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         return version("pybullet")
     except PackageNotFoundError:  # pragma: no cover - pybullet is a declared dependency
@@ -147,7 +152,7 @@ DEMO_OBJECTS: tuple[DemoObjectSpec, ...] = (
 
 def pybullet_data_dir() -> Path:
     """Folder of the meshes shipped in the pybullet wheel (``pybullet_data.getDataPath()``)."""
-    try:
+    try:  # lazy, so that a missing wheel gives this one-line message rather than an import error
         import pybullet_data
     except ImportError as error:  # pragma: no cover - pybullet is a declared dependency
         raise ValueError("the demo objects need the 'pybullet' package (pip install pybullet)") from error
@@ -174,10 +179,10 @@ def _source_to_path(source: str) -> Path:
     raise ValueError(f"object source {source!r}: expected 'asset:<file>' or 'pybullet:<path>'")
 
 
-def _trimesh_to_colors(mesh: object, fallback_rgb: tuple[int, int, int]) -> NDArray[np.uint8]:
+def _trimesh_to_colors(mesh: trimesh.Trimesh, fallback_rgb: tuple[int, int, int]) -> NDArray[np.uint8]:
     """Per-vertex RGB (V, 3) uint8: the file's vertex colours, or the texture sampled at the UVs."""
     visual = getattr(mesh, "visual", None)
-    n = len(mesh.vertices)  # type: ignore[attr-defined]
+    n = len(mesh.vertices)
     if visual is not None and visual.kind == "texture":
         material = getattr(visual, "material", None)
         if visual.uv is not None and getattr(material, "image", None) is not None:
@@ -199,9 +204,6 @@ def _rot_axis_pi(axis: int) -> NDArray[np.float64]:
 def vertices_to_diameter_mm(vertices_mm: NDArray[np.float64]) -> float:
     """Largest vertex-vertex distance of (V, 3) points in mm, exact: the farthest pair lies on the
     convex hull, so pdist over hull vertices only (bop_toolkit calc_pts_diameter2 gives the same)."""
-    from scipy.spatial import ConvexHull
-    from scipy.spatial.distance import pdist
-
     pts = np.asarray(vertices_mm, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
         raise ValueError(f"vertices_to_diameter_mm: expected (V>=2, 3) points; got {pts.shape}")
@@ -245,16 +247,11 @@ def symmetry_residual_mm(
     maps the vertex set (V, 3) onto itself. With ``faces`` (F, 3), the distance to the surface is
     used where smaller (an upper bound from the ``k`` faces with the nearest centroids), so a
     symmetric surface sampled by non-symmetric vertices (a subdivided mesh) also passes."""
-    from scipy.spatial import cKDTree
-
-    from hipose_bop.geometry import transform_points
-
     vertices_mm = np.asarray(vertices_mm, dtype=np.float64)
     mapped = transform_points(vertices_mm, T[:3, :3], T[:3, 3])
-    dist, _ = cKDTree(vertices_mm).query(mapped)
+    dist_raw, _ = cKDTree(vertices_mm).query(mapped)
+    dist = np.asarray(dist_raw, dtype=np.float64)
     if faces is not None and len(faces):
-        from trimesh.triangles import closest_point
-
         triangles = vertices_mm[np.asarray(faces, dtype=np.int64)]
         kk = min(k, len(triangles))
         _, near = cKDTree(triangles.mean(axis=1)).query(mapped, k=kk)
@@ -268,10 +265,10 @@ def symmetry_residual_mm(
 
 def spec_to_model(obj_id: int, spec: DemoObjectSpec) -> DemoModel:
     """Load, centre, scale and colour one object; returns the built model with its models_info."""
-    import trimesh
-
     path = _source_to_path(spec.source)
     mesh = trimesh.load(path, process=False, force="mesh")
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"{path}: not a triangle mesh (trimesh read a {type(mesh).__name__})")
     if len(mesh.faces) == 0:
         raise ValueError(f"{path}: mesh has no faces")
     fallback = spec.color_rgb if spec.color_rgb is not None else (180, 180, 180)
@@ -346,8 +343,6 @@ def model_to_procedural_texture(model: DemoModel, symmetry: str, seed: int, max_
     """The model subdivided until no edge is longer than ``max_edge_mm`` (so vertex colours can
     carry the pattern; midpoints only, so the bounding box and diameter are unchanged) and painted
     with :func:`procedural_colors`. ``models_info`` is recomputed for the new vertices."""
-    import trimesh
-
     if not max_edge_mm > 0:
         raise ValueError(f"max_edge_mm must be > 0; got {max_edge_mm}")
     v, f = trimesh.remesh.subdivide_to_size(model.vertices_mm, model.faces, max_edge=max_edge_mm, max_iter=12)
@@ -376,7 +371,7 @@ def distractor_to_model(index: int, max_extent_mm: float, color_rgb: NDArray[np.
         origin=PYBULLET_ORIGIN + f"random_urdfs/{name}/{name}.obj",
         licence=_PYBULLET_LICENCE,
         max_extent_mm=max_extent_mm,
-        color_rgb=tuple(int(c) for c in color_rgb),  # type: ignore[arg-type]
+        color_rgb=(int(color_rgb[0]), int(color_rgb[1]), int(color_rgb[2])),
     )
     return spec_to_model(-1 - index, spec)
 
@@ -391,8 +386,6 @@ def model_to_stable_poses(
     ``n_samples=1``): a mesh rests on its hull, and many demo meshes are not watertight, so the hull
     also gives a sane centre of mass.
     """
-    import trimesh
-
     hull = trimesh.Trimesh(model.vertices_mm, model.faces, process=False).convex_hull
     transforms, probs = trimesh.poses.compute_stable_poses(hull, center_mass=hull.center_mass, n_samples=1)
     transforms = np.asarray(transforms, dtype=np.float64)
@@ -413,8 +406,6 @@ def model_to_stable_poses(
 def model_to_ply(model: DemoModel, path: str | Path) -> None:
     """Write the model as a binary little-endian PLY in mm (float x y z nx ny nz, uchar red green
     blue; faces as ``list uchar int vertex_indices``), the layout of the LM-O asset, atomically."""
-    from plyfile import PlyData, PlyElement
-
     n = len(model.vertices_mm)
     vertex = np.empty(
         n,

@@ -11,10 +11,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import ConvexHull
+
+from hipose_bop.synth.config import DemoConfig, DepthNoiseConfig
+from hipose_bop.synth.objects import DemoModel, model_to_stable_poses
 
 __all__ = [
     "SceneLight",
-    "DepthNoiseConfig",
     "rng_to_noise_texture",
     "plane_to_mesh",
     "look_at_to_w2c",
@@ -24,6 +27,10 @@ __all__ = [
     "depth_to_noisy_depth",
     "rgb_to_noisy_rgb",
     "yaw_to_matrix",
+    "Placeable",
+    "SceneItem",
+    "model_to_placeable",
+    "rng_to_scene_items",
 ]
 
 
@@ -35,33 +42,6 @@ class SceneLight:
     kind: str
     vector: NDArray[np.float64]
     rgb: NDArray[np.float64]
-
-
-@dataclass(frozen=True)
-class DepthNoiseConfig:
-    """Simulated RGB-D sensor artefacts (structured-light-like).
-
-    sigma_mm = ``sigma_base_mm`` + ``sigma_quad_mm`` × (z / 1 m)²; pixels on depth jumps larger than
-    ``edge_jump_mm`` are dropped with probability ``edge_drop_prob``; ``blob_hole_fraction`` of the
-    image is zeroed in random blobs, ``dropout_prob`` of pixels at random; depth beyond
-    ``max_range_mm`` is invalid (0).
-    """
-
-    sigma_base_mm: float = 0.5
-    sigma_quad_mm: float = 1.5
-    edge_jump_mm: float = 20.0
-    edge_drop_prob: float = 0.6
-    blob_hole_fraction: float = 0.01
-    dropout_prob: float = 0.002
-    max_range_mm: float = 3000.0
-
-    def __post_init__(self) -> None:
-        for name in ("edge_drop_prob", "blob_hole_fraction", "dropout_prob"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"DepthNoiseConfig.{name} must be in [0, 1]; got {value}")
-        if self.sigma_base_mm < 0 or self.sigma_quad_mm < 0 or self.max_range_mm <= 0:
-            raise ValueError("DepthNoiseConfig: sigmas must be >= 0 and max_range_mm > 0")
 
 
 def rng_to_noise_texture(rng: np.random.Generator, size_px: int = 256, octaves: int = 5) -> NDArray[np.uint8]:
@@ -173,7 +153,7 @@ def footprints_to_positions(
         local = np.zeros((2 * r_cells + 1, 2 * r_cells + 1), dtype=np.uint8)
         pix = np.round(polys[i] / cell_mm + r_cells).astype(np.int32)
         cv2.fillConvexPoly(local, cv2.convexHull(pix), 1)
-        grown = cv2.dilate(local, kernel)
+        grown = np.asarray(cv2.dilate(local, kernel), dtype=np.uint8)
         r = np.sqrt(rng.random(max_tries)) * area_radius_mm
         a = rng.uniform(0, 2 * np.pi, max_tries)
         cells = np.round(np.stack([r * np.cos(a), r * np.sin(a)], axis=1) / cell_mm).astype(np.int64) + half
@@ -239,3 +219,67 @@ def rgb_to_noisy_rgb(rgb: NDArray[np.uint8], rng: np.random.Generator, sigma: fl
         raise ValueError(f"rgb_to_noisy_rgb: expected (H, W, 3) uint8; got {rgb.shape} {rgb.dtype}")
     noisy = rgb.astype(np.float64) + rng.standard_normal(rgb.shape) * sigma
     return np.clip(np.round(noisy), 0, 255).astype(np.uint8)
+
+
+# ------------------------------------------------------------------------------------ placement
+
+
+@dataclass(frozen=True)
+class Placeable:
+    """A mesh with its resting poses (P, 4, 4), their probabilities (P,) and, per pose, the xy
+    convex hull (K, 2) mm of the rested mesh (its footprint on the table)."""
+
+    render_id: int
+    obj_id: int  # BOP id for targets, 0 for distractors
+    stable_T: NDArray[np.float64]
+    stable_p: NDArray[np.float64]
+    footprints_mm: tuple[NDArray[np.float64], ...]
+
+
+def model_to_placeable(model: DemoModel, render_id: int, obj_id: int) -> Placeable:
+    """The model's stable resting poses (:func:`model_to_stable_poses`) with, per pose, the convex
+    hull of its rested xy footprint."""
+    T, p = model_to_stable_poses(model)
+    pts = np.einsum("pij,vj->pvi", T[:, :2, :3], model.vertices_mm) + T[:, None, :2, 3]
+    hulls = tuple(xy[ConvexHull(xy).vertices] for xy in pts)
+    return Placeable(render_id, obj_id, T, p, hulls)
+
+
+@dataclass(frozen=True)
+class SceneItem:
+    """One placed mesh: renderer id, BOP obj_id (0 = distractor), world pose R (3, 3), t (3,) mm."""
+
+    render_id: int
+    obj_id: int
+    R_w: NDArray[np.float64]
+    t_w_mm: NDArray[np.float64]
+
+
+def rng_to_scene_items(
+    rng: np.random.Generator, config: DemoConfig, targets: list[Placeable], distractors: list[Placeable]
+) -> list[SceneItem]:
+    """One scene: ``config.instances_per_object`` instances of every target and
+    ``config.n_distractors`` random distractors, each in a random stable pose and yaw, placed on
+    the table without overlapping footprints (items that find no free spot are left out). Targets
+    come first, ordered by obj_id, then the distractors."""
+    chosen: list[Placeable] = []
+    for item in targets:
+        chosen.extend([item] * int(rng.integers(config.instances_per_object[0], config.instances_per_object[1] + 1)))
+    if distractors:
+        n = int(rng.integers(config.n_distractors[0], config.n_distractors[1] + 1))
+        chosen.extend(distractors[int(k)] for k in rng.integers(0, len(distractors), size=n))
+    poses = [int(rng.choice(len(c.stable_p), p=c.stable_p)) for c in chosen]
+    yaws = rng.uniform(0, 2 * np.pi, size=len(chosen))
+    if not chosen:
+        return []
+    footprints = [c.footprints_mm[p] @ yaw_to_matrix(yaw)[:2, :2].T for c, p, yaw in zip(chosen, poses, yaws)]
+    xy = footprints_to_positions(rng, footprints, config.area_radius_mm, margin_mm=config.placement_margin_mm)
+    items = []
+    for c, p, yaw, pos in zip(chosen, poses, yaws, xy):
+        if np.isnan(pos[0]):
+            continue  # no free spot on the table
+        Rz = yaw_to_matrix(yaw)
+        T = c.stable_T[p]
+        items.append(SceneItem(c.render_id, c.obj_id, Rz @ T[:3, :3], Rz @ T[:3, 3] + np.array([*pos, 0.0])))
+    # Targets first, ordered by obj_id (stable), then distractors: scene_gt lists only targets.
+    return sorted(items, key=lambda it: (it.obj_id == 0, it.obj_id))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hipose_bop.data.demo_scene import (
-    DepthNoiseConfig,
+from hipose_bop.synth.config import DepthNoiseConfig
+from hipose_bop.synth.scene import (
     depth_to_noisy_depth,
     footprints_to_positions,
     look_at_to_w2c,

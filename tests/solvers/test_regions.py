@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hipose_bop.encoding.tables import build_region_tables, codes_to_prefix, heap_index
+from hipose_bop.encoding.regions import build_region_tables, codes_to_prefix, heap_index
 
 
 def _small_table() -> np.ndarray:

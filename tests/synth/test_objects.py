@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from hipose_bop.data.bop import load_mesh
-from hipose_bop.data.demo_objects import (
+from hipose_bop.synth.objects import (
     DEMO_OBJECTS,
     DemoObjectSpec,
     asset_path,

@@ -1,4 +1,5 @@
-"""Baseline solvers (paper Tab. 1 A0/A1, docs/method.md §5) and the optional ICP post-step.
+"""Classic solvers, the paper's baselines (Tab. 1 A0 Kabsch, A1 RANSAC; docs/method.md §5), and the optional
+ICP post-step. (Not to be confused with ``baselines/``, the published numbers quoted in the tables.)
 
 All of them map the 16-bit code points (model frame, mm) of the foreground points onto the
 observed points (camera frame, mm) and return a ``SolverResult``; failures are explicit.
@@ -12,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hipose_bop.encoding.tables import RegionTables
+from hipose_bop.encoding.regions import RegionTables
 from hipose_bop.geometry import kabsch, rt_to_matrix
 from hipose_bop.solvers.hierarchical import hard_codes_from_probs
 from hipose_bop.solvers.result import SolverResult, failure_result, validate_network_arrays
@@ -198,7 +199,7 @@ def refine_icp(
     drag a model-to-scene ICP off. Point-to-plane uses model normals from ``normal_knn`` neighbours.
     A failed input stays failed; an ICP without a finite pose keeps the input pose.
     """
-    import open3d as o3d
+    import open3d as o3d  # heavy import (~2 s): only when ICP is used
 
     if not result.success:
         return result
@@ -217,6 +218,7 @@ def refine_icp(
     reg = o3d.pipelines.registration
     scene = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(observed))
     target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model))
+    estimation: o3d.pipelines.registration.TransformationEstimation
     if config.method == "point_to_plane":
         target.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(config.normal_knn))
         estimation = reg.TransformationEstimationPointToPlane()
@@ -230,10 +232,10 @@ def refine_icp(
         estimation,
         reg.ICPConvergenceCriteria(max_iteration=int(config.iterations)),
     )
-    T_scene_to_model = np.asarray(icp.transformation)
+    T_scene_to_model = np.asarray(icp.transformation, dtype=np.float64)
     if not np.isfinite(T_scene_to_model).all() or icp.fitness == 0.0:
         return result
-    T = np.linalg.inv(T_scene_to_model)
+    T = np.linalg.inv(T_scene_to_model).astype(np.float64, copy=False)  # float64 already: no copy
     diagnostics = dict(result.diagnostics)
     diagnostics.update(
         icp_fitness=float(icp.fitness),

@@ -1,0 +1,49 @@
+"""Options that several commands share, spelled once.
+
+``--datasets-root`` is the BOP datasets root: the folder that holds ``<dataset>/`` folders (the BOP
+toolkit's ``config.datasets_path``). Every command takes it under this one name.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+DATASETS_ROOT_HELP = "BOP datasets root (the folder that holds <dataset>/)"
+
+# Deprecated spelling, still accepted (hidden from --help) for one release; see CHANGELOG.md.
+DEPRECATED_DATASETS_ROOT_FLAG = "--dataset-root"
+
+
+class _DeprecatedSpelling(argparse.Action):
+    """Store like the shown option, and say on stderr (one line) which spelling to use instead."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, *, replacement: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, **kwargs)
+        self.replacement = replacement
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                 option_string: str | None = None) -> None:
+        print(f"{parser.prog}: warning: {option_string} is deprecated and will be removed in the next release; "
+              f"use {self.replacement}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_datasets_root(parser: argparse.ArgumentParser, *, required: bool = True,
+                      default: Path | None = None, help: str = DATASETS_ROOT_HELP) -> None:
+    """Add ``--datasets-root PATH`` (``args.datasets_root``, a :class:`~pathlib.Path`) to ``parser``.
+
+    The deprecated ``--dataset-root`` writes the same destination, is not listed in ``--help`` and prints
+    a one-line warning on stderr.
+    Both sit in one mutually exclusive group, so a required root may be given under either name
+    (argparse would otherwise demand the shown one) and never under both.
+    """
+    group = parser.add_mutually_exclusive_group(required=required)
+    shown_help = help if default is None else f"{help}; default: {default}"
+    group.add_argument("--datasets-root", dest="datasets_root", type=Path, default=default, metavar="PATH",
+                       help=shown_help)
+    group.add_argument(DEPRECATED_DATASETS_ROOT_FLAG, dest="datasets_root", type=Path, default=argparse.SUPPRESS,
+                       help=argparse.SUPPRESS, action=_DeprecatedSpelling, replacement="--datasets-root")

@@ -1,0 +1,142 @@
+"""Loading a trained network for inference, and the point-index builder that feeds it.
+
+Inference (``hipose_bop.pipeline``) and training (``hipose_bop.train``) both use this module, so
+inference needs nothing from ``train/``.
+
+``model_final.pt`` / ``step_*.pt`` of ``hipose-bop train`` hold ``model_state_dict`` and ``meta``
+(training config, network config, objects). A network trained for several objects has 17 head
+channels per object; :meth:`TrainedNetwork.logits` returns the (B, 17, N) channels of the asked
+object, so inference code does not care which kind it got. Files are read with
+``weights_only=True`` (untrusted input).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from hipose_bop.model.convert import describe_load_failure
+from hipose_bop.model.loss import select_object_outputs
+from hipose_bop.model.network import HiPoseNet
+from hipose_bop.model.presets import NetworkConfig
+from hipose_bop.model.randla import build_point_indices
+from hipose_bop.model.shipped import card_path, verify_shipped_checkpoint
+
+__all__ = [
+    "PointIndexBuilder",
+    "TrainedNetwork",
+    "load_torch_file",
+    "load_trained_network",
+    "make_point_index_builder",
+    "network_from_meta",
+]
+
+# (xyz_map_m (H, W, 3), choose (N,)) -> the network's per-level coordinates and neighbour indices.
+PointIndexBuilder = Callable[[torch.Tensor, torch.Tensor], dict[str, torch.Tensor]]
+
+
+def make_point_index_builder(net_config: NetworkConfig) -> PointIndexBuilder:
+    """:func:`hipose_bop.model.randla.build_point_indices` bound to a NetworkConfig."""
+    return partial(build_point_indices, config=net_config)
+
+
+def load_torch_file(path: str | Path, *, map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(weights_only=True)`` of an untrusted file; every failure (missing, a folder, empty,
+    truncated, a foreign or malicious pickle: UnpicklingError, EOFError, RuntimeError, IndexError, ...)
+    becomes one ValueError naming the file and the expected form."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{path}: is a folder; expected a checkpoint file (.pt)")
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: checkpoint not found")
+    try:
+        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
+            warnings.simplefilter("ignore")
+            return torch.load(path, map_location=map_location, weights_only=True)
+    except Exception as error:  # untrusted bytes: any parser failure
+        raise ValueError(f"{path}: not a readable checkpoint ({describe_load_failure(error)}); expected a torch file "
+                         "written by `hipose-bop train` (read with weights_only=True)") from None
+
+
+def network_from_meta(meta: dict[str, Any], state_dict: dict[str, Any]) -> tuple[HiPoseNet, NetworkConfig, list[int]]:
+    """The HiPoseNet a checkpoint's ``meta`` describes (``net_config``, ``obj_ids``: one 17-channel head
+    block per object) with ``state_dict`` loaded; returns (model, input-pipeline NetworkConfig, obj_ids).
+    The trained weights replace the backbone's pretrained ones, so that file is not reopened. A meta or
+    state that does not fit raises what it raises (KeyError, ValueError, RuntimeError, ...): callers
+    turn it into their one-line error naming the file."""
+    net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
+    obj_ids = [int(o) for o in meta["obj_ids"]]
+    head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if len(obj_ids) > 1 else net_config
+    model = HiPoseNet(head)
+    model.load_state_dict(state_dict)
+    return model, net_config, obj_ids
+
+
+@dataclass
+class TrainedNetwork:
+    """A trained HiPoseNet with what the input pipeline needs to feed it.
+
+    obj_ids: objects it was trained on (head block i = obj_ids[i]); crop_size, n_points,
+    padding and color_order: the input pipeline settings used in training.
+    """
+
+    model: nn.Module
+    net_config: Any
+    obj_ids: list[int]
+    crop_size: int
+    n_points: int
+    padding: float
+    color_order: str
+    meta: dict[str, Any] = field(default_factory=dict)  # the checkpoint's 'meta' (config, backbone weights, ...)
+
+    def logits(self, inputs: dict[str, torch.Tensor], obj_id: int) -> torch.Tensor:
+        """Head logits (B, 1 + 16, N) of ``obj_id`` (channel 0 = mask, then bits MSB first)."""
+        if obj_id not in self.obj_ids:
+            raise ValueError(f"this network was trained for objects {self.obj_ids}, not {obj_id}")
+        out = self.model(inputs)
+        logits = out["logits"] if isinstance(out, dict) else out
+        if len(self.obj_ids) > 1:
+            index = torch.full((logits.shape[0],), self.obj_ids.index(obj_id), device=logits.device)
+            logits = select_object_outputs(logits, index, 17)
+        return logits
+
+
+def load_trained_network(path: str | Path, *, device: str | torch.device = "cpu") -> TrainedNetwork:
+    """Rebuild the network of a training checkpoint (``model_final.pt`` or ``step_*.pt``) in eval mode."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: checkpoint not found")
+    if card_path(path).is_file():
+        # A shipped checkpoint (e.g. hipose_bop/assets/demo_network.pt): its bytes must match the SHA-256
+        # of its model card before anything is unpickled; an edited file is refused, naming it.
+        verify_shipped_checkpoint(path)
+    data = load_torch_file(path)  # unreadable/foreign files -> one ValueError naming the file
+    if not isinstance(data, dict) or "model_state_dict" not in data or "meta" not in data:
+        raise ValueError(f"{path}: not a hipose-bop training checkpoint (needs 'model_state_dict' and 'meta')")
+    meta = data["meta"]
+    if not isinstance(meta, dict) or not meta.get("net_config") or not meta.get("obj_ids"):
+        raise ValueError(f"{path}: 'meta' lacks 'net_config' / 'obj_ids'")
+    try:
+        model, net_config, obj_ids = network_from_meta(meta, data["model_state_dict"])
+    except (ValueError, RuntimeError, TypeError, AttributeError, KeyError) as error:  # a meta/state that does not fit
+        reason = " ".join(str(error).split())[:200]
+        raise ValueError(f"{path}: 'meta' / 'model_state_dict' do not describe a HiPose network ({reason})") from None
+    model.to(device).eval()
+    ds_cfg = meta.get("config", {}).get("dataset", {})
+    return TrainedNetwork(
+        model=model,
+        net_config=net_config,
+        obj_ids=obj_ids,
+        crop_size=int(ds_cfg.get("crop_size", net_config.crop_size)),
+        n_points=int(ds_cfg.get("n_points", net_config.n_points)),
+        padding=float(ds_cfg.get("padding", 1.5)),
+        color_order=str(ds_cfg.get("color_order", "bgr")),
+        meta=meta,
+    )
