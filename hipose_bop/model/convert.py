@@ -119,6 +119,14 @@ def read_key_list(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
     return out
 
 
+def torch_load_untrusted(path: str | os.PathLike[str], map_location: str | torch.device = "cpu") -> Any:
+    """``torch.load(weights_only=True)``, torch's warnings about odd pickle protocols silenced; the
+    one place an untrusted torch file is opened (callers turn its exceptions into their messages)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return torch.load(path, map_location=map_location, weights_only=True)
+
+
 def load_checkpoint_file(path: str | os.PathLike[str]) -> Any:
     """``torch.load`` with ``weights_only=True`` on the CPU; errors become a :class:`CheckpointError`."""
     path = Path(path)
@@ -127,9 +135,7 @@ def load_checkpoint_file(path: str | os.PathLike[str]) -> Any:
     if path.is_dir():
         raise CheckpointError(f"checkpoint {path}: is a folder; expected a .pth/.pt file")
     try:
-        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
-            warnings.simplefilter("ignore")
-            return torch.load(path, map_location="cpu", weights_only=True)
+        return torch_load_untrusted(path)
     except Exception as error:  # untrusted bytes: any parser failure (IndexError, UnpicklingError, ...)
         raise CheckpointError(
             f"checkpoint {path}: cannot be read as a weights-only torch file "

@@ -12,7 +12,6 @@ object, so inference code does not care which kind it got. Files are read with
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
@@ -22,7 +21,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from hipose_bop.model.convert import describe_load_failure
+from hipose_bop.model.convert import describe_load_failure, torch_load_untrusted
 from hipose_bop.model.loss import select_object_outputs
 from hipose_bop.model.network import HiPoseNet
 from hipose_bop.model.presets import NetworkConfig
@@ -57,9 +56,7 @@ def load_torch_file(path: str | Path, *, map_location: str | torch.device = "cpu
     if not path.is_file():
         raise FileNotFoundError(f"{path}: checkpoint not found")
     try:
-        with warnings.catch_warnings():  # torch warns about odd pickle protocols; the error below says it all
-            warnings.simplefilter("ignore")
-            return torch.load(path, map_location=map_location, weights_only=True)
+        return torch_load_untrusted(path, map_location)
     except Exception as error:  # untrusted bytes: any parser failure
         raise ValueError(f"{path}: not a readable checkpoint ({describe_load_failure(error)}); expected a torch file "
                          "written by `hipose-bop train` (read with weights_only=True)") from None

@@ -26,8 +26,6 @@ import torch
 
 from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 from hipose_bop.model.convert import load_checkpoint_file
-from hipose_bop.model.network import HiPoseNet
-from hipose_bop.model.presets import NetworkConfig
 
 __all__ = [
     "SHIPPED_FORMAT",
@@ -102,13 +100,12 @@ def load_shipped_checkpoint(path: str | Path) -> ShippedCheckpoint:
 
 def build_shipped_network(shipped: ShippedCheckpoint, device: str | torch.device = "cpu") -> torch.nn.Module:
     """The HiPoseNet of a shipped checkpoint, weights loaded, in eval mode (one head block per object)."""
-    meta = shipped.meta
+    # Lazy: model.loading imports this module (its loader checks a shipped file against its card).
+    from hipose_bop.model.loading import network_from_meta
+
     try:
-        net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
-        n_obj = len(meta["obj_ids"])
-        model = HiPoseNet(net_config.replace(n_code_bits=17 * n_obj - 1) if n_obj > 1 else net_config)
-        model.load_state_dict(shipped.state_dict)
-    except (KeyError, ValueError, RuntimeError, TypeError) as error:
+        model, _, _ = network_from_meta(shipped.meta, shipped.state_dict)
+    except (KeyError, ValueError, RuntimeError, TypeError, AttributeError) as error:
         reason = " ".join(str(error).split())[:200]
         raise ShippedCheckpointError(
             f"{shipped.path}: meta / weights do not describe a HiPose network ({reason})") from None

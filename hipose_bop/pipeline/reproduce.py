@@ -297,7 +297,10 @@ def _network_run(run: dict[str, Any], datasets_root: Path, results_dir: Path, re
         summary = {"csv_paths": demo_summary["csv_paths"], "scores": demo_summary["bop_scores"],
                    "checkpoint": demo_summary["checkpoint"]}
         dataset = BopDataset(datasets_root, "demo")
-        data = (f"demo dataset ({dataset.path}), demo network {summary['checkpoint']}; ORACLE boxes: detections "
+        card = demo_summary.get("shipped_card")
+        network = (f"shipped demo network hipose_bop/assets/{card['file']} (sha256 {str(card['sha256'])[:12]}..., "
+                   f"{card['steps']} steps)" if card else f"demo network {summary['checkpoint']}")
+        data = (f"demo dataset ({dataset.path}), {network}; ORACLE boxes: detections "
                 f"GT-oracle boxes with 10 % jitter ({demo_summary.get('detections')}), image set bop19")
         files = [summary_path, *(Path(p) for p in summary["csv_paths"].values())]
         records = _network_records(run, summary, dataset, dataset.params.test_split, "demo", data, tag="oracle boxes")

@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from scipy.special import ndtri, owens_t
 
+from hipose_bop.encoding.labels import codes_to_bits
 from hipose_bop.solvers.hierarchical import hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
@@ -49,7 +50,6 @@ from hipose_bop.solvers.simulate import (
     SimulationConfig,
     SimulationObject,
     boundary_distance_mm,
-    codes_to_bits,
     first_error_cdf,
     input_precision,
     points_to_object_mask,
@@ -104,7 +104,7 @@ def point_truth(prediction: Prediction, obj: SimulationObject, visible_tol_mm: f
 def _bit_errors(prediction: Prediction, truth: PointTruth) -> NDArray[np.bool_]:
     """(M, 16) wrong bits of the object points."""
     pred = prediction.code_prob[truth.is_object] > 0.5
-    return pred != codes_to_bits(truth.gt_codes[truth.is_object])
+    return pred != codes_to_bits(truth.gt_codes[truth.is_object]).astype(bool)
 
 
 def _first_error(wrong: NDArray[np.bool_]) -> NDArray[np.int64]:
@@ -235,7 +235,7 @@ def measure_error_statistics(
         first = _first_error(wrong)
         wrong_all.append(wrong)
         first_all.append(first)
-        bias_terms.append(_hazard_split(first, codes_to_bits(truth.gt_codes[truth.is_object])))
+        bias_terms.append(_hazard_split(first, codes_to_bits(truth.gt_codes[truth.is_object]).astype(bool)))
         conf_all.append(np.maximum(p.code_prob[truth.is_object], 1.0 - p.code_prob[truth.is_object]))
         per_instance.append((truth.xyz_mm[truth.is_object], first, p.code_prob[truth.is_object] > 0.5))
         fg = p.mask_prob > 0.5

@@ -61,6 +61,7 @@ from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
 from hipose_bop.config_loading import load_dataclass
+from hipose_bop.encoding.labels import codes_to_bits
 from hipose_bop.solvers.hierarchical import gt_inliers_from_codes, hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
@@ -73,7 +74,6 @@ __all__ = [
     "get_preset",
     "preset_provenance",
     "simulation_object_from_arrays",
-    "codes_to_bits",
     "simulate_prediction",
     "input_precision",
     "calibrate_error_scale",
@@ -284,12 +284,6 @@ def simulation_object_from_arrays(
     return SimulationObject(v, c, cp, cKDTree(v))
 
 
-def codes_to_bits(codes: ArrayLike) -> NDArray[np.bool_]:
-    """(N,) integer codes -> (N, 16) bits, bit 0 = MSB."""
-    codes = np.asarray(codes, dtype=np.int64)
-    return ((codes[:, None] >> np.arange(N_BITS - 1, -1, -1)) & 1).astype(bool)
-
-
 @dataclass(frozen=True)
 class SimulatedPrediction:
     """A simulated ``Prediction`` plus the truth behind it.
@@ -386,7 +380,7 @@ def simulate_prediction(
     gross = on_obj & (rng.random(n) < min(config.gross_outlier_rate * scale, 1.0))
     outlier = gross | (~on_obj)
     base_codes = np.where(outlier, random_codes, patch_codes)
-    bits = codes_to_bits(base_codes)
+    bits = codes_to_bits(base_codes).astype(bool)  # vertex codes: never the background -1
     if config.bit_hazard is None:
         flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
     else:
