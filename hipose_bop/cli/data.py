@@ -84,7 +84,8 @@ def _inspect(args: argparse.Namespace) -> int:
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("make-demo", help="generate the embedded demo dataset (BOP layout) and validate it")
     add_datasets_root(p, required=False, default=Path("datasets"))
-    p.add_argument("--preset", default="default", help="size preset: tiny, default, medium, large")
+    p.add_argument("--preset", default="default",
+                   help="size preset: tiny, default, demo_network (the shipped network's data), medium, large")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--config", type=Path, default=None, help="a DemoConfig YAML instead of a preset")
     p.add_argument("--no-validate", action="store_true", help="skip reading the dataset back")
