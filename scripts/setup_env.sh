@@ -30,7 +30,9 @@ if [ ! -x "$VENV/bin/python" ]; then
 fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
 echo "setup: installing hipose-bop and its dependencies into $VENV (first time: a few minutes)"
-"$VENV/bin/python" -m pip install -q -e ".[dev]"
+# setuptools warns on every editable install that a folder named like the package may shadow it (it
+# is the package itself here); the message filter drops only that notice, in pip's build subprocess too.
+PYTHONWARNINGS="ignore:Editable installation" "$VENV/bin/python" -m pip install -q -e ".[dev]"
 # pyrender pins PyOpenGL 3.1.0; 3.1.10 is the version every check of docs/install.md §5 passed with
 # (EGL and OSMesa). It must be a separate pip call, or the resolver backtracks pyrender.
 # pip then reports the deliberate conflict with pyrender's pin as an "ERROR:" although the install

@@ -180,7 +180,10 @@ def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
 
     def kill_when_told() -> None:
         go.wait()
-        os.kill(os.getpid(), signal.SIGINT)
+        # Directed at this thread (it does not block SIGINT), so the C-level handler has run, and
+        # Python's flag is set, before the main thread's join() returns: a process-directed kill()
+        # may be taken by any idle thread at any later time, which made the check racy.
+        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
 
     other = threading.Thread(target=kill_when_told)  # started before the block: SIGINT not blocked there
     other.start()
