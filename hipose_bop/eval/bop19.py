@@ -24,6 +24,7 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
+from multiprocessing import resource_tracker
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, cast
 
@@ -177,7 +178,10 @@ def _sigint_ignored_in_children() -> Iterator[None]:
     torch's) may take a process-directed signal, and Python then runs the handler in this thread at
     the next bytecode, possibly between exec'ing a worker and writing its start-up data, which makes
     the worker die with ``EOFError``. So SIGINT and SIGTERM are also only recorded here and raised
-    again when the spawning is done (the multiprocessing resource tracker is spawned the same way)."""
+    again when the spawning is done."""
+    # Start the resource tracker first: its start-up unblocks SIGINT in this thread when it is done,
+    # which inside the block would let the workers spawned after it start with SIGINT deliverable.
+    resource_tracker.ensure_running()
     deferred: list[int] = []
     previous: dict[signal.Signals, Any] = {}
     if threading.current_thread() is threading.main_thread():  # handlers can only be set from there

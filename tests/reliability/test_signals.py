@@ -204,3 +204,19 @@ def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
         pytest.fail("the deferred SIGINT was lost")
     assert not raised_inside
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_workers_start_with_sigint_blocked_even_when_the_tracker_starts_first() -> None:
+    """Starting multiprocessing's resource tracker unblocks SIGINT in the calling thread when it is
+    done; inside the spawning block that would let every worker spawned after it start with SIGINT
+    deliverable. Checked in a fresh interpreter, where the tracker is not running yet."""
+    script = (
+        "import signal, multiprocessing as mp\n"
+        "from hipose_bop.eval.bop19 import _sigint_ignored_in_children\n"
+        "with _sigint_ignored_in_children():\n"
+        "    mp.get_context('spawn').Process(target=print).start()  # starts the tracker if needed\n"
+        "    print(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=_env())
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[0] == "True", out.stdout
