@@ -10,14 +10,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from hipose_bop.eval.bop19 import _sigint_ignored_in_children
 from hipose_bop.results import load_bop19_csv, save_bop19_csv_atomic
 
 from .conftest import TEST_DATA, changed, snapshot
@@ -174,36 +172,38 @@ def test_closed_stdout_exits_quietly(tmp_path: Path) -> None:
 
 
 def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
-    """A process-directed SIGINT taken by a thread that does not block it (torch's, say) must not
-    raise inside the spawning block (it would cut a worker's start-up data short), only after it."""
-    go = threading.Event()
-
-    def kill_when_told() -> None:
-        go.wait()
-        # Directed at this thread (it does not block SIGINT), so the C-level handler has run, and
-        # Python's flag is set, before the main thread's join() returns: a process-directed kill()
-        # may be taken by any idle thread at any later time, which made the check racy.
-        signal.pthread_kill(threading.get_ident(), signal.SIGINT)
-
-    other = threading.Thread(target=kill_when_told)  # started before the block: SIGINT not blocked there
-    other.start()
-    raised_inside = False
-    try:
-        with _sigint_ignored_in_children():
-            try:
-                go.set()
-                other.join()
-                for _ in range(10_000):  # bytecodes at which Python would run a pending handler
-                    time.sleep(0)
-            except KeyboardInterrupt:
-                raised_inside = True
-                raise
-    except KeyboardInterrupt:
-        pass
-    else:
-        pytest.fail("the deferred SIGINT was lost")
-    assert not raised_inside
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    """A SIGINT taken by a thread that does not block it (torch's, say) must not raise inside the
+    spawning block (it would cut a worker's start-up data short), only right after it. Run in a fresh
+    interpreter: the check needs a process whose main thread starts with SIGINT deliverable and the
+    default handler, which a long test session does not promise."""
+    script = (
+        "import signal, threading, time\n"
+        "from hipose_bop.eval.bop19 import _sigint_ignored_in_children\n"
+        "go = threading.Event()\n"
+        "def kill_when_told():\n"
+        "    go.wait()\n"
+        "    # directed at this thread, which does not block SIGINT: handled before join() returns\n"
+        "    signal.pthread_kill(threading.get_ident(), signal.SIGINT)\n"
+        "other = threading.Thread(target=kill_when_told)\n"
+        "other.start()\n"
+        "outcome = 'lost'\n"
+        "try:\n"
+        "    with _sigint_ignored_in_children():\n"
+        "        try:\n"
+        "            go.set()\n"
+        "            other.join()\n"
+        "            for _ in range(10_000):\n"
+        "                time.sleep(0)\n"
+        "        except KeyboardInterrupt:\n"
+        "            outcome = 'inside'\n"
+        "            raise\n"
+        "except KeyboardInterrupt:\n"
+        "    outcome = 'after' if outcome == 'lost' else outcome\n"
+        "print(outcome, signal.getsignal(signal.SIGINT) is signal.default_int_handler)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, env=_env())
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["after", "True"], out.stdout
 
 
 def test_workers_start_with_sigint_blocked_even_when_the_tracker_starts_first() -> None:
