@@ -174,11 +174,14 @@ def test_closed_stdout_exits_quietly(tmp_path: Path) -> None:
 def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
     """A SIGINT taken by a thread that does not block it (torch's, say) must not raise inside the
     spawning block (it would cut a worker's start-up data short), only right after it. Run in a fresh
-    interpreter: the check needs a process whose main thread starts with SIGINT deliverable and the
-    default handler, which a long test session does not promise."""
+    interpreter with Python's default SIGINT handler set: the test process may have inherited SIGINT
+    ignored (a background job of a non-interactive shell), and then no signal would be seen at all."""
     script = (
         "import signal, threading, time\n"
         "from hipose_bop.eval.bop19 import _sigint_ignored_in_children\n"
+        # A process started with SIGINT ignored (a background job of a non-interactive shell, as in
+        # CI) keeps it ignored and Python installs no handler: set the interactive default.
+        "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
         "go = threading.Event()\n"
         "def kill_when_told():\n"
         "    go.wait()\n"
