@@ -38,18 +38,23 @@ OUTSIDE = re.compile(
     r"(?<![\w/.-])(?:hipose|bop_protocol|environment)\.md\b|(?<![\w/.-])bop_protocol(?![\w.-])"
     r"|\.\./shared/|(?<![\w.-])shared/specs\b|\bspec §|\bspec's\b"
 )
-_REF = r"(\d+(?:\.\d+)*)"
-CITATION = re.compile(
-    r"(?<![\w/.-])(docs/[\w-]+\.md)`{0,2}\s*§\s*" + _REF + r"(?:\s*[-–]\s*" + _REF + r")?"
-    r"((?:\s*(?:,|/|;|and|or)\s*§\s*\d+(?:\.\d+)*(?:\s*[-–]\s*\d+(?:\.\d+)*)?)*)"
-)
-_MORE = re.compile(r"§\s*" + _REF + r"(?:\s*[-–]\s*" + _REF + r")?")
-def foreign(text: str, start: int) -> bool:
-    """True if the ``docs/...`` path at ``start`` is the BOP toolkit's (e.g. its bop_datasets_format.md)."""
-    return "bop_toolkit" in text[max(0, start - 16):start]
 
 
-HEADING = re.compile(r"^#{1,6}\s+(\d+(?:\.\d+)*)\.?\s", re.MULTILINE)
+def _rewriter() -> ModuleType:
+    """scripts/rewrite_doc_citations.py, loaded by path (scripts/ is not a package)."""
+    name = "rewrite_doc_citations"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+        assert spec is not None and spec.loader is not None
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # dataclasses look their module up while the class is created
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+# One spelling of the citation rules: the rewriter's (a copy here would drift from it).
+CITATION, _MORE, HEADING, foreign = (_rewriter().CITATION, _rewriter()._MORE, _rewriter().HEADING,
+                                     _rewriter().foreign)
 DOC_MENTION = re.compile(r"(?<![\w/.-])(docs/[\w-]+\.md)")
 
 
@@ -177,18 +182,6 @@ def test_citation_parser_expands_lists_and_ranges() -> None:
     assert citations("bop_toolkit ``docs/bop_datasets_format.md`` §3") == []
     assert "4.3" in (headings("docs/method.md") or set())
     assert "17.15" in (headings("docs/method.md") or set())
-
-
-def _rewriter() -> ModuleType:
-    """scripts/rewrite_doc_citations.py, loaded by path (scripts/ is not a package)."""
-    name = "rewrite_doc_citations"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses look their module up while the class is created
-        spec.loader.exec_module(module)
-    return sys.modules[name]
 
 
 def test_rewriter_rules_map_every_old_form() -> None:
