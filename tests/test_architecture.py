@@ -10,7 +10,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "hipose_bop"
 
 FLOORS = {
     "atomic": 0, "config_loading": 0,
-    "geometry": 1, "results": 1, "detections": 1,
+    "geometry": 1, "dataset_registry": 1, "results": 1, "detections": 1, "cameras": 1,
     "render": 2,
     "data": 3, "encoding": 3,
     "metrics": 4, "solvers": 4, "model": 4, "synth": 4,
@@ -143,3 +143,61 @@ def test_architecture_md_draws_the_floor_map() -> None:
     assert drawn == FLOORS, (f"ARCHITECTURE.md and FLOORS disagree: only drawn {sorted(set(drawn) - set(FLOORS))}, "
                              f"only in FLOORS {sorted(set(FLOORS) - set(drawn))}, floors differ for "
                              f"{sorted(k for k in set(drawn) & set(FLOORS) if drawn[k] != FLOORS[k])}")
+
+
+# ------------------------------------------------------------------------ one home for dataset facts
+
+REGISTRY_MODULE = PACKAGE / "dataset_registry.py"
+# Files that may name registry datasets in a literal table, with the reason (path -> reason).
+DATASET_TABLES_ALLOWED = {
+    "hipose_bop/pipeline/sources.py": "the HiPose release's detection files per dataset (facts of the release, "
+                                      "not of the datasets)",
+}
+
+
+def _dataset_fact_violations(path: Path, source: str) -> list[str]:
+    """Dataset facts written outside the registry: a comparison with a registry dataset's name (a special
+    case such as ``name == "tless"``), a literal table keyed by two or more dataset names, or a literal
+    list of four or more ids equal to a registry entry's object or symmetric ids."""
+    from hipose_bop.dataset_registry import REGISTRY
+
+    names = set(REGISTRY)
+    id_lists = {tuple(ids) for e in REGISTRY.values() for ids in (e.obj_ids, e.symmetric_obj_ids) if len(ids) >= 4}
+    rel = path.relative_to(PACKAGE.parent).as_posix() if path.is_absolute() else str(path)
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            for comparator in node.comparators:
+                values = comparator.elts if isinstance(comparator, (ast.Tuple, ast.List, ast.Set)) else [comparator]
+                if any(isinstance(v, ast.Constant) and v.value in names for v in values):
+                    found.append(f"{rel}:{node.lineno}: compares with a dataset name (ask the registry entry)")
+        elif isinstance(node, ast.Dict) and rel not in DATASET_TABLES_ALLOWED:
+            keys = [k.value for k in node.keys if isinstance(k, ast.Constant)]
+            if sum(k in names for k in keys) >= 2:
+                found.append(f"{rel}:{node.lineno}: a table keyed by dataset names (a registry field)")
+        elif isinstance(node, (ast.Tuple, ast.List)) and len(node.elts) >= 4 and all(
+                isinstance(x, ast.Constant) and type(x.value) is int for x in node.elts):
+            if tuple(x.value for x in node.elts) in id_lists:  # type: ignore[attr-defined]
+                found.append(f"{rel}:{node.lineno}: a dataset's object ids (read them from the registry)")
+    return found
+
+
+def test_dataset_facts_live_only_in_the_registry() -> None:
+    violations = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path != REGISTRY_MODULE:
+            violations += _dataset_fact_violations(path, path.read_text())
+    assert not violations, "dataset facts outside hipose_bop/dataset_registry.py:\n" + "\n".join(violations)
+
+
+def test_dataset_fact_scan_catches_each_kind() -> None:
+    cases = {
+        'if ds.name == "handal":\n    ext = ".jpg"\n': "compares with a dataset name",
+        'x = dataset in ("lmo", "ycbv")\n': "compares with a dataset name",
+        'VSD = {"itodd": 5, "lmo": 15}\n': "a table keyed by dataset names",
+        "SYM = (1, 13, 14, 16, 18, 19, 20, 21)\n": "a dataset's object ids",
+    }
+    for source, kind in cases.items():
+        found = _dataset_fact_violations(Path("hipose_bop/fake.py"), source)
+        assert len(found) == 1 and kind in found[0], (source, found)
+    assert _dataset_fact_violations(Path("hipose_bop/fake.py"), 'name = "lmo"\nids = (1, 2)\n') == []

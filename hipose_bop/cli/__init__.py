@@ -39,11 +39,13 @@ from typing import Any
 # Order = order in `--help`. A module missing here simply contributes nothing.
 _COMMAND_MODULES = (
     "data",
+    "convert",
     "encoding",
     "detections",
     "solvers",
     "metrics",
     "coco",
+    "results",
     "visualize",
     "model",
     "pipeline",

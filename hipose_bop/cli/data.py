@@ -64,20 +64,16 @@ def _gt_info(args: argparse.Namespace) -> int:
 
 def _inspect(args: argparse.Namespace) -> int:
     from hipose_bop.data import BopDataset
+    from hipose_bop.data.inspect import inspect_dataset
 
-    dataset = BopDataset(args.datasets_root, args.dataset)
-    summary: dict[str, object] = {"dataset": dataset.name, "path": str(dataset.path),
-                                  "obj_ids": list(dataset.params.obj_ids),
-                                  "symmetric_obj_ids": list(dataset.params.symmetric_obj_ids)}
-    splits = {}
-    for split_dir in sorted(p for p in dataset.path.iterdir() if p.is_dir()):
-        scenes = [p for p in split_dir.iterdir() if p.is_dir() and p.name.isdigit()]
-        if scenes:
-            splits[split_dir.name] = {"scenes": len(scenes),
-                                      "images": sum(len(dataset.image_ids(split_dir.name, int(s.name)))
-                                                    for s in scenes)}
-    summary["splits"] = splits
-    print_json(summary, indent=2)
+    print_json(inspect_dataset(BopDataset(args.datasets_root, args.dataset)), indent=2)
+    return 0
+
+
+def _datasets(args: argparse.Namespace) -> int:
+    from hipose_bop.data.inspect import registry_table_markdown
+
+    print(registry_table_markdown(), end="")
     return 0
 
 
@@ -112,6 +108,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=_gt_info)
 
+    p = subparsers.add_parser("datasets", help="list every BOP dataset the toolkit knows by name (the registry), "
+                              "with its test split, image sizes, layout and the tasks it is scored with")
+    p.set_defaults(func=_datasets)
     p = subparsers.add_parser("inspect", help="summarise a BOP dataset (objects, splits, scenes, images)")
     add_datasets_root(p)
     p.add_argument("--dataset", required=True)

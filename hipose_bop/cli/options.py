@@ -1,12 +1,14 @@
 """Options that several commands share, spelled once.
 
 ``--datasets-root`` is the BOP datasets root: the folder that holds ``<dataset>/`` folders (the BOP
-toolkit's ``config.datasets_path``). Every command takes it under this one name.
+toolkit's ``config.datasets_path``). Every command takes it under this one name; where it is required,
+it defaults to the environment variable ``BOP_PATH`` when that is set, as in the BOP toolkit.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -41,6 +43,9 @@ def add_datasets_root(parser: argparse.ArgumentParser, *, required: bool = True,
     Both sit in one mutually exclusive group, so a required root may be given under either name
     (argparse would otherwise demand the shown one) and never under both.
     """
+    bop_path = os.environ.get("BOP_PATH")
+    if required and default is None and bop_path:  # bop_toolkit config.datasets_path
+        required, default, help = False, Path(bop_path), f"{help} (from $BOP_PATH)"
     group = parser.add_mutually_exclusive_group(required=required)
     shown_help = help if default is None else f"{help}; default: {default}"
     group.add_argument("--datasets-root", dest="datasets_root", type=Path, default=default, metavar="PATH",

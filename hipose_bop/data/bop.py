@@ -19,9 +19,8 @@ import numpy as np
 from numpy.typing import NDArray
 from plyfile import PlyData
 
-from hipose_bop.data.io import BopFormatError, load_depth_png, load_image, load_json
+from hipose_bop.data.io import BopFormatError, load_json
 from hipose_bop.data.params import (
-    KNOWN_DATASETS,
     DatasetParams,
     check_cam_K,
     check_depth_scale,
@@ -29,6 +28,8 @@ from hipose_bop.data.params import (
     check_positive_number,
     get_dataset_params,
 )
+from hipose_bop.data.stores import ImageRef, ScenewiseStore, SplitStore, open_split_store, read_ref_bytes
+from hipose_bop.dataset_registry import DatasetEntry, dataset_entry, parse_split_folder
 
 __all__ = [
     "BopDataset",
@@ -47,12 +48,15 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Camera:
-    """Intrinsics of one image: K (3, 3), depth_scale (raw depth × scale = mm), image size."""
+    """Intrinsics of one image: K (3, 3), depth_scale (raw depth × scale = mm), image size; ``model``
+    is the image's non-pinhole camera model (HOT3D fisheye, :mod:`hipose_bop.cameras`), None for a
+    pinhole camera (K is then exact; with a model, K is its pinhole part, for crops and pictures only)."""
 
     K: NDArray[np.float64]
     depth_scale: float
     width: int
     height: int
+    model: Any = None
 
 
 @dataclass(frozen=True)
@@ -145,7 +149,7 @@ class Mesh:
     path: Path | None = None
 
 
-def _numbers(path: Path, key: str, value: Any, count: int) -> NDArray[np.float64]:
+def _numbers(path: Path | str, key: str, value: Any, count: int) -> NDArray[np.float64]:
     try:
         array = np.asarray(value, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError) as error:
@@ -157,13 +161,13 @@ def _numbers(path: Path, key: str, value: Any, count: int) -> NDArray[np.float64
     return array
 
 
-def _box(path: Path, key: str, value: Any) -> tuple[int, int, int, int]:
+def _box(path: Path | str, key: str, value: Any) -> tuple[int, int, int, int]:
     """A BOP box [x, y, w, h] (4 finite numbers, truncated to int)."""
     x, y, w, h = (int(v) for v in _numbers(path, key, value, 4))
     return x, y, w, h
 
 
-def _require(path: Path, record: Any, key: str, where: str) -> Any:
+def _require(path: Path | str, record: Any, key: str, where: str) -> Any:
     if not isinstance(record, dict) or key not in record:
         raise BopFormatError(f"{path}: {where} is missing key '{key}'")
     return record[key]
@@ -295,16 +299,31 @@ def load_mesh_geometry(path: str | Path) -> Mesh:
     return Mesh(vertices_mm=fast[0], faces=fast[1], path=path)
 
 
+def _file_of(ref: ImageRef) -> Path:
+    if ref.in_shard:
+        raise BopFormatError(f"{ref.where}: the image is a member of a webdataset shard, not a file")
+    return ref.path
+
+
 class BopDataset:
-    """One BOP dataset under a datasets root: ``BopDataset(root, "lmo")`` reads ``root/lmo``."""
+    """One BOP dataset under a datasets root: ``BopDataset(root, "lmo")`` reads ``root/lmo`` (the
+    registry's folder: ``hbs`` reads ``root/hb``).
+
+    Split arguments are split *folders* (``test``, ``test_primesense``, ``train_pbr``); the registry
+    entry says, per split folder and scene, which annotation files (``scene_gt.json``,
+    ``scene_gt_photoneo.json``, ``scene_gt_gray1.json``), image folders and extensions the evaluation
+    reads (:meth:`scene_file`, :meth:`image_folder`)."""
 
     def __init__(self, root: str | os.PathLike[str], name: str) -> None:
         self.root = Path(root)
         self.name = name
-        self.path = self.root / name
+        entry = dataset_entry(name)
+        self.path = self.root / (entry.dataset_folder if entry is not None else name)
         if not self.path.is_dir():
             raise BopFormatError(f"{self.path}: dataset folder not found (datasets root {self.root}, name {name})")
         self.params: DatasetParams = get_dataset_params(name, self.path)
+        self.entry: DatasetEntry = self.params.entry
+        self._stores: dict[str, SplitStore] = {}
 
     def __repr__(self) -> str:
         return f"BopDataset(root={str(self.root)!r}, name={self.name!r})"
@@ -314,8 +333,8 @@ class BopDataset:
         if kind not in ("eval", "full"):
             raise ValueError(f"model kind must be 'eval' or 'full'; got {kind!r}")
         sub = "models_eval" if kind == "eval" else "models"
-        if self.name == "tless" and kind == "full" and not (self.path / sub).is_dir():
-            sub = "models_cad"
+        if kind == "full" and self.entry.full_model_type and not (self.path / sub).is_dir():
+            sub = f"models_{self.entry.full_model_type}"
         return self.path / sub
 
     @functools.lru_cache(maxsize=4)  # noqa: B019 - datasets live as long as the process
@@ -335,9 +354,18 @@ class BopDataset:
     def load_model(self, obj_id: int, kind: str = "eval") -> Mesh:
         return load_mesh(self.model_path(obj_id, kind))
 
-    def dataset_camera(self) -> Camera:
+    def camera_file_path(self, split: str | None = None) -> Path | None:
+        """The dataset-level camera file of a split folder (``camera_primesense.json``), None if none."""
+        split_type = parse_split_folder(split)[1] if split is not None else self.entry.test_split_type
+        filename = self.entry.camera_filename(split_type)
+        return None if filename is None else self.path / filename
+
+    def dataset_camera(self, split: str | None = None) -> Camera:
         """The dataset-level ``camera*.json`` (fx, fy, cx, cy, width, height[, depth_scale])."""
-        path = self.path / self.params.camera_file
+        path = self.camera_file_path(split)
+        if path is None:
+            raise BopFormatError(f"{self.path}: dataset {self.name} has no dataset-level camera file "
+                                 "(its cameras are per image, in scene_camera*.json)")
         rec = load_json(path)
         missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if not isinstance(rec, dict) or k not in rec]
         if missing:
@@ -356,44 +384,161 @@ class BopDataset:
     def scene_path(self, split: str, scene_id: int) -> Path:
         return self.split_path(split) / f"{scene_id:06d}"
 
+    def store(self, split: str) -> SplitStore:
+        """The reader of a split folder in its layout (scenewise, imagewise or webdataset shards:
+        :mod:`hipose_bop.data.stores`); every read of the split goes through it."""
+        store = self._stores.get(split)
+        if store is None:
+            path = self.split_path(split)
+            store = open_split_store(path, default_layout="scenewise") if path.is_dir() else ScenewiseStore(path)
+            self._stores[split] = store
+        return store
+
+    def layout(self, split: str) -> str:
+        """``scenewise``, ``imagewise`` or ``webdataset``."""
+        return self.store(split).layout
+
+    def require_scenewise(self, split: str, what: str) -> None:
+        """Refuse to write ``what`` into a split that is not scenewise (the BOP toolkit writes derived
+        files only there; convert or unpack the split first)."""
+        layout = self.layout(split)
+        if layout != "scenewise":
+            raise BopFormatError(f"{self.split_path(split)}: {what} is written only into scenewise splits; this split "
+                                 f"is {layout} (its files are read, not rewritten)")
+
     def scene_ids(self, split: str) -> list[int]:
         path = self.split_path(split)
         if not path.is_dir():
             raise BopFormatError(f"{path}: split folder not found")
-        return sorted(int(p.name) for p in path.iterdir() if p.is_dir() and p.name.isdigit())
+        return self.store(split).scene_ids()
 
-    @functools.lru_cache(maxsize=64)  # noqa: B019
-    def _scene_json(self, split: str, scene_id: int, filename: str) -> dict[int, Any]:
-        path = self.scene_path(split, scene_id) / filename
-        data = load_json(path, keys_to_int=True)
+    def resolve_split(self, split: str | None, split_type: str | None = None) -> str:
+        """The split folder of a (split, split type) as a results file name gives them
+        (``METHOD_DATASET-SPLIT[-TYPE]``): the split type defaults to the registry's, so ``hb-test`` is
+        ``test_primesense`` and ``tudl-train`` is ``train_render``, as bop_toolkit's ``get_split_params``;
+        no split is the dataset's test split."""
+        if split is None:
+            return self.params.test_split
+        return self.entry.split_folder(split, split_type or self.entry.default_split_type(split))
+
+    def split_and_type(self, split: str) -> tuple[str, str | None]:
+        """``test_primesense`` -> ("test", "primesense"): the registry's terms for a split folder."""
+        return parse_split_folder(split)
+
+    def eval_stream(self, split: str, scene_id: int) -> tuple[str, str] | None:
+        """(sensor, modality) the evaluation reads in a scene (BOP-Industrial, HOT3D); None if classic."""
+        name, split_type = parse_split_folder(split)
+        try:
+            return self.entry.eval_stream(name, split_type, scene_id)
+        except KeyError as error:
+            raise BopFormatError(f"{self.scene_path(split, scene_id)}: {error.args[0]}") from None
+
+    def annotation_suffix(self, split: str, scene_id: int) -> str:
+        """``""``, or the evaluation stream's suffix of the annotation files (``_photoneo``, ``_gray1``)."""
+        stream = self.eval_stream(split, scene_id)
+        return "" if stream is None else self.entry.sensor(stream[0]).annotation_suffix(stream[1])
+
+    def scene_file(self, split: str, scene_id: int, stem: str) -> Path:
+        """A scene's annotation file of the evaluation stream: ``stem`` is ``scene_gt``,
+        ``scene_gt_info``, ``scene_camera`` or ``scene_gt_coco`` (-> ``scene_gt_xyz.json`` ...)."""
+        return self.scene_path(split, scene_id) / f"{stem}{self.annotation_suffix(split, scene_id)}.json"
+
+    def image_folder(self, split: str, scene_id: int, modality: str) -> str:
+        """The scene sub-folder of a modality of the evaluation stream (``depth``, ``depth_photoneo``, ``rgb``)."""
+        name, split_type = parse_split_folder(split)
+        stream = self.eval_stream(split, scene_id)
+        if stream is None:
+            return modality
+        return self.entry.sensor(stream[0]).image_folder(modality, self.entry.flat_image_folders)
+
+    def eval_modality(self, split: str, scene_id: int) -> str:
+        """The image modality the evaluation reads (``rgb``, ``gray``, HOT3D Quest3 ``gray1``)."""
+        stream = self.eval_stream(split, scene_id)
+        if stream is not None:
+            return stream[1]
+        return "gray" if "rgb" not in self.entry.modalities else "rgb"
+
+    def has_depth(self, split: str, scene_id: int) -> bool:
+        name, split_type = parse_split_folder(split)
+        return self.entry.has_depth(name, split_type, scene_id)
+
+    def image_size(self, split: str, scene_id: int) -> tuple[int, int]:
+        """(W, H) of the evaluation images of a scene (the registry's; a generic dataset's camera.json)."""
+        name, split_type = parse_split_folder(split)
+        try:
+            return self.entry.eval_im_size(name, split_type, scene_id)
+        except KeyError as error:
+            raise BopFormatError(f"{self.split_path(split)}: {error.args[0]}") from None
+
+    def scene_source(self, split: str, scene_id: int, stem: str) -> str:
+        """What messages name for a scene's annotation file (a path, or ``shard.tar:KEY.gt.json``)."""
+        return self.store(split).json_source(scene_id, stem + self.annotation_suffix(split, scene_id))
+
+    def has_scene_json(self, split: str, scene_id: int, stem: str) -> bool:
+        return self.store(split).has_json(scene_id, stem + self.annotation_suffix(split, scene_id))
+
+    def _scene_json(self, split: str, scene_id: int, stem: str) -> dict[int, Any]:
+        data = self.store(split).scene_json(scene_id, stem + self.annotation_suffix(split, scene_id))
         if not isinstance(data, dict):
-            raise BopFormatError(f"{path}: expected an object keyed by image id")
+            raise BopFormatError(f"{self.scene_source(split, scene_id, stem)}: expected an object keyed by image id")
         return data
 
-    def image_ids(self, split: str, scene_id: int) -> list[int]:
-        return sorted(self._scene_json(split, scene_id, "scene_camera.json"))
+    def digest_scene(self, h: Any, split: str, scene_id: int, stems: tuple[str, ...]) -> None:
+        """Feed ``h`` the content of a scene's annotation files (name + content, or their absence), for
+        cache keys; the same bytes in every layout."""
+        suffix = self.annotation_suffix(split, scene_id)
+        self.store(split).digest_scene(h, scene_id, [stem + suffix for stem in stems])
 
-    def _image_record(self, split: str, scene_id: int, im_id: int, filename: str) -> Any:
-        data = self._scene_json(split, scene_id, filename)
+    def digest_image(self, h: Any, split: str, scene_id: int, im_id: int, modality: str) -> None:
+        """Feed ``h`` one image's file name and bytes (``<absent>`` when it is missing), for cache keys."""
+        try:
+            find = self.depth_ref if modality == "depth" else self.rgb_ref
+            ref = find(split, scene_id, im_id)
+        except BopFormatError:
+            h.update(f"<no {modality} {scene_id}/{im_id}>".encode())
+            return
+        h.update(ref.where.rsplit("/", 1)[-1].rsplit(":", 1)[-1].encode() + b"\0")
+        h.update(read_ref_bytes(ref))
+
+    def scene_json(self, split: str, scene_id: int, stem: str) -> dict[int, Any]:
+        """A scene's annotation file as {im_id: record} (parsed once, cached)."""
+        return self._scene_json(split, scene_id, stem)
+
+    def image_ids(self, split: str, scene_id: int) -> list[int]:
+        return sorted(self._scene_json(split, scene_id, "scene_camera"))
+
+    def _image_record(self, split: str, scene_id: int, im_id: int, stem: str) -> Any:
+        data = self._scene_json(split, scene_id, stem)
         if im_id not in data:
-            path = self.scene_path(split, scene_id) / filename
+            path = self.scene_source(split, scene_id, stem)
             raise BopFormatError(f"{path}: no entry for image id {im_id} (key '{im_id}')")
         return data[im_id]
 
     def camera(self, split: str, scene_id: int, im_id: int) -> Camera:
-        path = self.scene_path(split, scene_id) / "scene_camera.json"
-        rec = self._image_record(split, scene_id, im_id, "scene_camera.json")
-        K = _numbers(path, f"{im_id}/cam_K", _require(path, rec, "cam_K", f"image {im_id}"), 9).reshape(3, 3)
-        K = check_cam_K(K, path, f"{im_id}/cam_K")
+        path = self.scene_source(split, scene_id, "scene_camera")
+        rec = self._image_record(split, scene_id, im_id, "scene_camera")
+        width, height = self.image_size(split, scene_id)
+        model = None
+        if isinstance(rec, dict) and "cam_model" in rec:
+            from hipose_bop.cameras import CameraModelError, camera_model_from_bop
+
+            try:
+                model = camera_model_from_bop(rec, f"{path}: image {im_id}")
+            except CameraModelError as error:
+                raise BopFormatError(str(error)) from None
+            # A fisheye's K is its pinhole part (crops, pictures); its projection is model.project.
+            K = model.K if model.K is not None else np.array(
+                [[model.fx, 0.0, model.cx], [0.0, model.fy, model.cy], [0.0, 0.0, 1.0]])
+        else:
+            K = _numbers(path, f"{im_id}/cam_K", _require(path, rec, "cam_K", f"image {im_id}"), 9).reshape(3, 3)
+            K = check_cam_K(K, path, f"{im_id}/cam_K")
         depth_scale = check_depth_scale(rec.get("depth_scale", 1.0), path, f"{im_id}/depth_scale")
-        width, height = self.params.im_size
-        if split.startswith("train") and self.params.train_pbr_im_size is not None:
-            width, height = self.params.train_pbr_im_size
-        return Camera(K=K, depth_scale=depth_scale, width=width, height=height)
+        return Camera(K=K, depth_scale=depth_scale, width=width, height=height,
+                      model=None if model is None or model.is_pinhole else model)
 
     def gt(self, split: str, scene_id: int, im_id: int) -> list[GtInstance]:
-        path = self.scene_path(split, scene_id) / "scene_gt.json"
-        records = self._image_record(split, scene_id, im_id, "scene_gt.json")
+        path = self.scene_source(split, scene_id, "scene_gt")
+        records = self._image_record(split, scene_id, im_id, "scene_gt")
         if not isinstance(records, list):
             raise BopFormatError(f"{path}: image {im_id} must map to a list of GT instances")
         out = []
@@ -409,8 +554,8 @@ class BopDataset:
         return out
 
     def gt_info(self, split: str, scene_id: int, im_id: int) -> list[GtInfo]:
-        path = self.scene_path(split, scene_id) / "scene_gt_info.json"
-        records = self._image_record(split, scene_id, im_id, "scene_gt_info.json")
+        path = self.scene_source(split, scene_id, "scene_gt_info")
+        records = self._image_record(split, scene_id, im_id, "scene_gt_info")
         out = []
         for idx, rec in enumerate(records):
             where = f"image {im_id} instance {idx}"
@@ -429,56 +574,84 @@ class BopDataset:
         return out
 
     def has_gt_info(self, split: str, scene_id: int) -> bool:
-        return (self.scene_path(split, scene_id) / "scene_gt_info.json").is_file()
+        return self.has_scene_json(split, scene_id, "scene_gt_info")
 
     # ---------------------------------------------------------------- images
-    def _find_image(self, split: str, scene_id: int, folder: str, im_id: int, exts: tuple[str, ...]) -> Path:
-        base = self.scene_path(split, scene_id) / folder
-        for ext in exts:
-            candidate = base / f"{im_id:06d}{ext}"
-            if candidate.is_file():
-                return candidate
-        raise BopFormatError(f"{base}/{im_id:06d}{{{','.join(exts)}}}: image file not found")
+    def _find_image(self, split: str, scene_id: int, folder: str, im_id: int, exts: tuple[str, ...]) -> ImageRef:
+        return self.store(split).find_image(scene_id, im_id, folder, exts)
 
-    def rgb_path(self, split: str, scene_id: int, im_id: int) -> Path:
-        return self._find_image(split, scene_id, "rgb", im_id, (".png", ".jpg", ".jpeg"))
+    def _exts(self, split: str, scene_id: int, modality: str, fallbacks: tuple[str, ...]) -> tuple[str, ...]:
+        """The registry's extension of a modality first, then the other BOP extensions."""
+        _, split_type = parse_split_folder(split)
+        stream = self.eval_stream(split, scene_id)
+        try:
+            first = self.entry.image_ext(modality, split_type, stream[0] if stream else None)
+        except KeyError:
+            return fallbacks
+        return (first, *(e for e in fallbacks if e != first))
+
+    def rgb_ref(self, split: str, scene_id: int, im_id: int) -> ImageRef:
+        """The colour (or, for gray datasets and streams, gray) image the evaluation reads."""
+        modality = self.eval_modality(split, scene_id)
+        folder = self.image_folder(split, scene_id, modality)
+        return self._find_image(split, scene_id, folder, im_id,
+                                self._exts(split, scene_id, modality, (".png", ".jpg", ".jpeg", ".tif")))
 
     def rgb(self, split: str, scene_id: int, im_id: int) -> NDArray[np.uint8]:
         """RGB image (H, W, 3) uint8 (gray datasets give 3 equal channels)."""
         try:
-            path = self.rgb_path(split, scene_id, im_id)
+            ref = self.rgb_ref(split, scene_id, im_id)
         except BopFormatError:
-            if not (self.scene_path(split, scene_id) / "gray").is_dir():
+            if self.entry.is_multi_sensor or not self.store(split).has_folder(scene_id, "gray"):
                 raise  # names rgb/: a gray/ fallback that does not exist would mislead
-            path = self._find_image(split, scene_id, "gray", im_id, (".png", ".tif", ".jpg"))
-        image = load_image(path)
+            ref = self._find_image(split, scene_id, "gray", im_id,
+                                   self._exts(split, scene_id, "gray", (".png", ".tif", ".jpg")))
+        image = self.store(split).read_image(ref)
         if image.ndim == 2:
             image = np.repeat(image[..., None], 3, axis=2)
         return np.ascontiguousarray(image[..., :3]).astype(np.uint8)
 
-    def depth_path(self, split: str, scene_id: int, im_id: int) -> Path:
-        return self._find_image(split, scene_id, "depth", im_id, (".png", ".tif"))
+    def depth_ref(self, split: str, scene_id: int, im_id: int) -> ImageRef:
+        if not self.has_depth(split, scene_id):
+            raise BopFormatError(f"{self.scene_path(split, scene_id)}: dataset {self.name} has no depth images "
+                                 "in this scene's evaluation stream")
+        folder = self.image_folder(split, scene_id, "depth")
+        return self._find_image(split, scene_id, folder, im_id, self._exts(split, scene_id, "depth", (".png", ".tif")))
 
     def depth_mm(self, split: str, scene_id: int, im_id: int) -> NDArray[np.float32]:
         """Depth (H, W) float32 in mm = raw × depth_scale (0 = no measurement). When the image size is
-        known (a known dataset or a ``camera*.json``), a depth PNG of another size is refused: VSD and
-        the GT masks would compare pixels of different cameras."""
+        known (a registry dataset or a ``camera.json``), a depth image of another size is refused: VSD
+        and the GT masks would compare pixels of different cameras."""
         camera = self.camera(split, scene_id, im_id)
-        path = self.depth_path(split, scene_id, im_id)
-        depth = load_depth_png(path, camera.depth_scale)
-        size_known = self.name in KNOWN_DATASETS or (self.path / self.params.camera_file).is_file()
+        ref = self.depth_ref(split, scene_id, im_id)
+        depth = self.store(split).read_depth(ref, camera.depth_scale)
+        size_known = not any(g.startswith("image size") for g in self.entry.guessed)
         if size_known and depth.shape != (camera.height, camera.width):
-            raise BopFormatError(f"{path}: depth image is {depth.shape[1]}x{depth.shape[0]}; expected the camera's "
-                                 f"{camera.width}x{camera.height}")
+            raise BopFormatError(f"{ref.where}: depth image is {depth.shape[1]}x{depth.shape[0]}; expected the "
+                                 f"camera's {camera.width}x{camera.height}")
         return depth
 
+    def rgb_path(self, split: str, scene_id: int, im_id: int) -> Path:
+        """The file of :meth:`rgb_ref` (scenewise and imagewise splits; a shard member has no file)."""
+        return _file_of(self.rgb_ref(split, scene_id, im_id))
+
+    def depth_path(self, split: str, scene_id: int, im_id: int) -> Path:
+        """The file of :meth:`depth_ref` (scenewise and imagewise splits; a shard member has no file)."""
+        return _file_of(self.depth_ref(split, scene_id, im_id))
+
+    def mask_folder(self, split: str, scene_id: int, visible: bool = False) -> str:
+        """``mask``/``mask_visib`` with the evaluation stream's suffix (``mask_visib_photoneo``)."""
+        return ("mask_visib" if visible else "mask") + self.annotation_suffix(split, scene_id)
+
     def mask_path(self, split: str, scene_id: int, im_id: int, gt_idx: int, visible: bool = False) -> Path:
-        folder = "mask_visib" if visible else "mask"
+        folder = self.mask_folder(split, scene_id, visible)
         return self.scene_path(split, scene_id) / folder / f"{im_id:06d}_{gt_idx:06d}.png"
 
     def mask(self, split: str, scene_id: int, im_id: int, gt_idx: int, visible: bool = False) -> NDArray[np.bool_]:
-        image = load_image(self.mask_path(split, scene_id, im_id, gt_idx, visible))
-        return image > 0 if image.ndim == 2 else image[..., 0] > 0
+        return self.store(split).mask(scene_id, im_id, gt_idx, self.mask_folder(split, scene_id, visible))
+
+    def has_masks(self, split: str, scene_id: int, visible: bool = False) -> bool:
+        return self.store(split).has_masks(scene_id, self.mask_folder(split, scene_id, visible))
 
     # ---------------------------------------------------------------- targets
     def targets_bop19(self, filename: str = "test_targets_bop19.json") -> list[Target]:

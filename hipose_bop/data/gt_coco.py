@@ -101,9 +101,15 @@ def _load_targets(ds: BopDataset, filename: str) -> list[dict[str, Any]]:
     return data
 
 
-def _rgb_ext(ds: BopDataset, split: str) -> str:
-    # dataset_params.get_split_params: JPG for PBR splits and HANDAL, PNG otherwise.
-    return ".jpg" if split.endswith("_pbr") or ds.name == "handal" else ".png"
+def _image_file_name(ds: BopDataset, split: str, scene_id: int, im_id: int) -> str:
+    """calc_gt_coco.py's ``file_name``: the image path relative to the scene folder, through the
+    toolkit's ``rgb_tpath`` (classic datasets: ``rgb/`` even for gray ones) or the evaluation stream's
+    ``{modality}_{sensor}_tpath``; extensions from the registry (JPG for PBR splits and HANDAL)."""
+    _, split_type = ds.split_and_type(split)
+    stream = ds.eval_stream(split, scene_id)
+    modality = "rgb" if stream is None else stream[1]
+    ext = ds.entry.image_ext(modality, split_type, None if stream is None else stream[0])
+    return f"{ds.image_folder(split, scene_id, modality)}/{im_id:06d}{ext}"
 
 
 def _info(ds: BopDataset, split: str) -> dict[str, Any]:
@@ -119,9 +125,12 @@ def _info(ds: BopDataset, split: str) -> dict[str, Any]:
 
 
 def gt_coco_path(ds: BopDataset, split: str, scene_id: int, bbox_type: str = "amodal") -> Path:
-    """``<split>/<scene>/scene_gt_coco.json`` (``scene_gt_coco_modal.json`` for modal boxes)."""
-    name = "scene_gt_coco_modal.json" if bbox_type == "modal" else "scene_gt_coco.json"
-    return ds.scene_path(split, scene_id) / name
+    """``<split>/<scene>/scene_gt_coco.json`` (``scene_gt_coco_modal.json`` for modal boxes; with the
+    evaluation stream's suffix in multi-sensor datasets, ``scene_gt_coco_modal_photoneo.json``)."""
+    path = ds.scene_file(split, scene_id, "scene_gt_coco")
+    if bbox_type == "modal":  # calc_gt_coco.py: replace("scene_gt_coco", "scene_gt_coco_modal") on the path
+        path = path.with_name(path.name.replace("scene_gt_coco", "scene_gt_coco_modal"))
+    return path
 
 
 def scene_gt_coco(
@@ -136,16 +145,10 @@ def scene_gt_coco(
     images: image ids to keep (the targets of this scene), or None for every image with GT.
     """
     scene_dir = ds.scene_path(split, scene_id)
-    gt_path = scene_dir / "scene_gt.json"
-    scene_gt = load_json(gt_path, keys_to_int=True)
-    gt_info_path = scene_dir / "scene_gt_info.json"
-    scene_gt_info = load_json(gt_info_path, keys_to_int=True)
-    if not isinstance(scene_gt, dict) or not isinstance(scene_gt_info, dict):
-        raise BopFormatError(f"{scene_dir}: scene_gt.json and scene_gt_info.json must be objects keyed by image id")
-    width, height = (int(v) for v in ds.params.im_size)
-    if split.startswith("train") and ds.params.train_pbr_im_size is not None:
-        width, height = (int(v) for v in ds.params.train_pbr_im_size)  # as BopDataset.camera
-    ext = _rgb_ext(ds, split)
+    scene_gt = ds.scene_json(split, scene_id, "scene_gt")
+    gt_info_path = ds.scene_file(split, scene_id, "scene_gt_info")
+    scene_gt_info = ds.scene_json(split, scene_id, "scene_gt_info")
+    width, height = (int(v) for v in ds.image_size(split, scene_id))
     out: dict[str, Any] = {
         "info": _info(ds, split),
         "licenses": [],
@@ -159,7 +162,7 @@ def scene_gt_coco(
             continue
         out["images"].append({
             "id": int(im_id),
-            "file_name": f"rgb/{im_id:06d}{ext}",
+            "file_name": _image_file_name(ds, split, scene_id, im_id),
             "width": width,
             "height": height,
             "date_captured": datetime.datetime.now(datetime.timezone.utc).replace(tzinfo=None).isoformat(" "),
@@ -216,6 +219,7 @@ def write_gt_coco(
     """
     opts = options or GtCocoOptions()
     ds = BopDataset(dataset_root, dataset)
+    ds.require_scenewise(split, "scene_gt_coco")
     per_scene = None if opts.use_all_gt else target_images(_load_targets(ds, opts.targets_filename))
     written = []
     for scene_id in (ds.scene_ids(split) if scene_ids is None else scene_ids):

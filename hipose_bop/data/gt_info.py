@@ -256,7 +256,12 @@ def compute_gt_info_for_split(
     """
     from hipose_bop.render import Renderer  # lazy: the OpenGL/EGL stack loads only where something is rendered
 
+    dataset.require_scenewise(split, "scene_gt_info")
     scenes = list(dataset.scene_ids(split)) if scene_ids is None else [int(s) for s in scene_ids]
+    for scene_id in scenes:
+        if not dataset.has_depth(split, scene_id):
+            raise BopFormatError(f"{dataset.scene_path(split, scene_id)}: dataset {dataset.name} has no depth in this "
+                                 "scene's evaluation stream, so its GT visibility cannot be computed (BOP ships it)")
     work = [(s, im) for s in scenes for im in dataset.image_ids(split, s)]
     gts = {key: dataset.gt(split, *key) for key in work}
     obj_ids = {g.obj_id for gt in gts.values() for g in gt}
@@ -275,14 +280,15 @@ def compute_gt_info_for_split(
     bar = tqdm(total=len(work), desc=f"gt_info {dataset.name}/{split}", disable=not progress)
     try:
         for scene_id in scenes:
-            with _SceneStage(dataset.scene_path(split, scene_id), write_masks) as stage:
+            suffix = dataset.annotation_suffix(split, scene_id)  # multi-sensor: scene_gt_info_photoneo.json
+            with _SceneStage(dataset.scene_path(split, scene_id), write_masks, suffix) as stage:
                 for im_id in dataset.image_ids(split, scene_id):
                     camera = dataset.camera(split, scene_id, im_id)
                     depth = dataset.depth_mm(split, scene_id, im_id)
                     size = (camera.width, camera.height)  # the canvas is the camera's, never the PNG's
                     if depth.shape != (camera.height, camera.width):
                         raise BopFormatError(
-                            f"{dataset.depth_path(split, scene_id, im_id)}: depth image is {depth.shape[1]}x"
+                            f"{dataset.depth_ref(split, scene_id, im_id).where}: depth image is {depth.shape[1]}x"
                             f"{depth.shape[0]}; expected the camera's {camera.width}x{camera.height}"
                         )
                     results = compute_gt_info_for_image(
@@ -306,7 +312,7 @@ def compute_gt_info_for_split(
 
 
 _OUTPUTS = ("mask", "mask_visib")
-_JOURNAL = ".gt_info.journal"
+_JOURNAL = ".gt_info.journal"  # holds the stage's tag, then the annotation suffix of its files
 
 
 class _SceneStage:
@@ -317,9 +323,10 @@ class _SceneStage:
     scene ends either fully old or fully new. Leaving the block before the commit (an error, a kill)
     removes the stage and keeps the old files."""
 
-    def __init__(self, scene_dir: Path, write_masks: bool) -> None:
+    def __init__(self, scene_dir: Path, write_masks: bool, suffix: str = "") -> None:
         self.scene_dir = scene_dir
         self.write_masks = write_masks
+        self.suffix = suffix
         self.tag = f"stage{os.getpid()}"
         self.dirs = {v: scene_dir / f".{'mask_visib' if v else 'mask'}.{self.tag}" for v in (False, True)}
 
@@ -337,26 +344,27 @@ class _SceneStage:
     def commit(self, records: dict[int, Any]) -> None:
         save_json_atomic(self.scene_dir / f".scene_gt_info.json.{self.tag}", records)
         with atomic_write(self.scene_dir / _JOURNAL) as handle:  # from here on, the new outputs win
-            handle.write(self.tag)
-        _roll_forward(self.scene_dir, self.tag)
+            handle.write(self.tag + ("\n" + self.suffix if self.suffix else ""))
+        _roll_forward(self.scene_dir, self.tag, self.suffix)
 
     def __exit__(self, *exc: object) -> None:
         if (self.scene_dir / _JOURNAL).is_file():
-            _roll_forward(self.scene_dir, self.tag)  # a commit cut short by an exception: finish it
+            _roll_forward(self.scene_dir, self.tag, self.suffix)  # a commit cut short by an exception: finish it
         for d in self.dirs.values():
             shutil.rmtree(d, ignore_errors=True)
         (self.scene_dir / f".scene_gt_info.json.{self.tag}").unlink(missing_ok=True)
 
 
-def _roll_forward(scene_dir: Path, tag: str) -> None:
-    """Move the outputs staged under ``tag`` into place; safe to repeat after a crash at any point."""
+def _roll_forward(scene_dir: Path, tag: str, suffix: str = "") -> None:
+    """Move the outputs staged under ``tag`` into place (``mask{suffix}/``, ``mask_visib{suffix}/``,
+    ``scene_gt_info{suffix}.json``); safe to repeat after a crash at any point."""
     for name in _OUTPUTS:
         staged = scene_dir / f".{name}.{tag}"
         if staged.is_dir():  # the old folder goes aside, the stage in, the old one away
-            swap_in_folder(staged, scene_dir / name, aside=scene_dir / f".{name}.old-{tag}")
+            swap_in_folder(staged, scene_dir / f"{name}{suffix}", aside=scene_dir / f".{name}.old-{tag}")
     staged_json = scene_dir / f".scene_gt_info.json.{tag}"
     if staged_json.is_file():
-        move_into_place(staged_json, scene_dir / "scene_gt_info.json")
+        move_into_place(staged_json, scene_dir / f"scene_gt_info{suffix}.json")
     for name in _OUTPUTS:  # an aside left by a crash between the two renames of a swap
         shutil.rmtree(scene_dir / f".{name}.old-{tag}", ignore_errors=True)
     (scene_dir / _JOURNAL).unlink(missing_ok=True)
@@ -366,7 +374,8 @@ def _recover(scene_dir: Path) -> None:
     """Finish a commit that a killed run left journaled, then drop stages that never reached a commit."""
     journal = scene_dir / _JOURNAL
     if journal.is_file():
-        _roll_forward(scene_dir, journal.read_text().strip())
+        tag, _, suffix = journal.read_text().strip().partition("\n")
+        _roll_forward(scene_dir, tag, suffix)
     for leftover in scene_dir.glob(".*.stage*"):
         if leftover.is_dir():
             shutil.rmtree(leftover, ignore_errors=True)

@@ -1,14 +1,16 @@
-"""Dataset parameters (bop_toolkit ``dataset_params`` for the datasets HiPose reports on).
+"""Dataset parameters: the registry's facts (:mod:`hipose_bop.dataset_registry`, bop_toolkit
+``dataset_params``) as the reader uses them, and the BOP rules for the parameter values in the files.
 
-Values are those of ``docs/bop_rules.md`` §9. Any other dataset (the generated demo included) gets a
-generic record read from its files: object ids from ``models_info.json``, image size from
-``camera*.json``, symmetric objects = those with symmetries in ``models_info.json``.
+A dataset the registry does not know (the generated demo included) gets a generic entry read from its
+files: object ids from ``models_info.json``, image size from ``camera.json``, symmetric objects = those
+with symmetries in ``models_info.json``; ``DatasetParams.guessed`` lists what was guessed.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,21 +18,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.data.io import BopFormatError, load_json
+from hipose_bop.dataset_registry import REGISTRY, DatasetEntry, parse_split_folder
 
 __all__ = [
     "DatasetParams",
     "KNOWN_DATASETS",
     "get_dataset_params",
-    "VSD_DELTA_MM",
     "check_depth_scale",
     "check_positive_number",
     "check_positive_int",
     "check_cam_K",
 ]
 
-# bop_toolkit eval_bop19_pose.py: itodd 5 mm, every other dataset 15 mm.
-VSD_DELTA_MM = {"itodd": 5.0}
-_DEFAULT_VSD_DELTA_MM = 15.0
 
 
 # ------------------------------------------------------------------ BOP rules for dataset parameters
@@ -75,61 +74,67 @@ def check_cam_K(K: NDArray[np.float64], path: Path | str, key: str) -> NDArray[n
 
 @dataclass(frozen=True)
 class DatasetParams:
-    """Static facts about one BOP dataset."""
+    """Static facts about one BOP dataset: a view of its registry entry
+    (:class:`hipose_bop.dataset_registry.DatasetEntry`, the one home of every dataset fact), or of a
+    generic entry read from the dataset's files (``entry.guessed`` names what was guessed)."""
 
-    name: str
-    obj_ids: tuple[int, ...]
-    symmetric_obj_ids: tuple[int, ...]
-    test_split: str
-    im_size: tuple[int, int]  # (W, H) of the test split
-    test_scene_ids: tuple[int, ...] = ()
-    vsd_delta_mm: float = _DEFAULT_VSD_DELTA_MM
-    camera_file: str = "camera.json"
-    train_pbr_im_size: tuple[int, int] | None = None
-    depth_range_mm: tuple[float, float] | None = None
-    obj_names: dict[int, str] = field(default_factory=dict)
+    entry: DatasetEntry
+
+    @property
+    def name(self) -> str:
+        return self.entry.name
+
+    @property
+    def obj_ids(self) -> tuple[int, ...]:
+        return self.entry.obj_ids
+
+    @property
+    def symmetric_obj_ids(self) -> tuple[int, ...]:
+        return self.entry.symmetric_obj_ids
+
+    @property
+    def test_split(self) -> str:
+        return self.entry.test_split
+
+    @property
+    def test_scene_ids(self) -> tuple[int, ...]:
+        return self.entry.split_scene_ids("test", self.entry.test_split_type) or ()
+
+    @property
+    def im_size(self) -> tuple[int, int]:
+        """(W, H) of the test split's evaluation images (the first evaluation stream for HOT3D)."""
+        split, split_type = parse_split_folder(self.test_split)
+        scenes = self.test_scene_ids
+        return self.entry.eval_im_size(split, split_type, scenes[0] if scenes else 0)
+
+    @property
+    def vsd_delta_mm(self) -> float | None:
+        return self.entry.vsd_delta_mm
+
+    @property
+    def camera_file(self) -> str | None:
+        return self.entry.camera_filename(self.entry.test_split_type)
+
+    @property
+    def depth_range_mm(self) -> tuple[float, float] | None:
+        return self.entry.depth_range_mm
+
+    @property
+    def obj_names(self) -> Mapping[int, str]:
+        return self.entry.obj_names
+
+    @property
+    def guessed(self) -> tuple[str, ...]:
+        return self.entry.guessed
 
 
-KNOWN_DATASETS: dict[str, DatasetParams] = {
-    "lmo": DatasetParams(
-        name="lmo",
-        obj_ids=(1, 5, 6, 8, 9, 10, 11, 12),
-        symmetric_obj_ids=(10, 11),
-        test_split="test",
-        im_size=(640, 480),
-        test_scene_ids=(2,),
-        camera_file="camera.json",
-        train_pbr_im_size=(640, 480),
-        depth_range_mm=(346.31, 1499.84),
-        obj_names={1: "ape", 5: "can", 6: "cat", 8: "driller", 9: "duck", 10: "eggbox", 11: "glue",
-                   12: "holepuncher"},
-    ),
-    "ycbv": DatasetParams(
-        name="ycbv",
-        obj_ids=tuple(range(1, 22)),
-        symmetric_obj_ids=(1, 13, 14, 16, 18, 19, 20, 21),
-        test_split="test",
-        im_size=(640, 480),
-        test_scene_ids=tuple(range(48, 60)),
-        camera_file="camera_uw.json",
-        train_pbr_im_size=(640, 480),
-        depth_range_mm=(612.92, 1243.59),
-    ),
-    "tless": DatasetParams(
-        name="tless",
-        obj_ids=tuple(range(1, 31)),
-        symmetric_obj_ids=tuple(range(1, 31)),
-        test_split="test_primesense",
-        im_size=(720, 540),
-        test_scene_ids=tuple(range(1, 21)),
-        camera_file="camera_primesense.json",
-        train_pbr_im_size=(720, 540),
-        depth_range_mm=(649.89, 940.04),
-    ),
-}
+# Every dataset of the registry, as DatasetParams.
+KNOWN_DATASETS: dict[str, DatasetParams] = {name: DatasetParams(entry) for name, entry in REGISTRY.items()}
 
 
-def _generic_params(dataset_path: Path, name: str) -> DatasetParams:
+def _generic_entry(dataset_path: Path, name: str) -> DatasetEntry:
+    """A registry entry for a dataset the registry does not know (the generated demo among them), read
+    from its files; what cannot be read is guessed, with the BOP defaults, and listed in ``guessed``."""
     info_path = None
     for sub in ("models_eval", "models"):
         candidate = dataset_path / sub / "models_info.json"
@@ -146,36 +151,32 @@ def _generic_params(dataset_path: Path, name: str) -> DatasetParams:
     symmetric = tuple(
         k for k in obj_ids if info[k].get("symmetries_discrete") or info[k].get("symmetries_continuous")
     )
-    camera_file = "camera.json"
+    guessed = ["symmetric_obj_ids (objects with symmetries in models_info.json)", "vsd_delta_mm (15, the BOP default)",
+               "test split (test)", "modalities (rgb, depth; .png)"]
     im_size = (640, 480)
-    cam_path = dataset_path / camera_file
+    cam_path = dataset_path / "camera.json"
     if cam_path.is_file():
         cam = load_json(cam_path)
         if not isinstance(cam, dict) or "width" not in cam or "height" not in cam:
             raise BopFormatError(f"{cam_path}: missing key 'width' or 'height' (expected width and height)")
         im_size = (check_positive_int(cam["width"], cam_path, "width"),
                    check_positive_int(cam["height"], cam_path, "height"))
-    test_split = "test"
+    else:
+        guessed.append("image size (640x480: no camera.json)")
     scenes: tuple[int, ...] = ()
-    test_path = dataset_path / test_split
+    test_path = dataset_path / "test"
     if test_path.is_dir():
         scenes = tuple(sorted(int(p.name) for p in test_path.iterdir() if p.is_dir() and p.name.isdigit()))
-    return DatasetParams(
-        name=name,
-        obj_ids=obj_ids,
-        symmetric_obj_ids=symmetric,
-        test_split=test_split,
-        im_size=im_size,
-        test_scene_ids=scenes,
-        vsd_delta_mm=VSD_DELTA_MM.get(name, _DEFAULT_VSD_DELTA_MM),
-        camera_file=camera_file,
+    return DatasetEntry(
+        name=name, display_name=name, obj_ids=obj_ids, symmetric_obj_ids=symmetric,
+        scene_ids={"test": scenes, "*": None}, im_size={"*": im_size}, guessed=tuple(guessed),
     )
 
 
 def get_dataset_params(name: str, dataset_path: str | Path | None = None) -> DatasetParams:
-    """Parameters of a known dataset (lmo, ycbv, tless), else read generically from ``dataset_path``."""
+    """Parameters of a registry dataset, else read generically from ``dataset_path``."""
     if name in KNOWN_DATASETS:
         return KNOWN_DATASETS[name]
     if dataset_path is None:
         raise ValueError(f"unknown dataset '{name}' (known: {sorted(KNOWN_DATASETS)}); give its path")
-    return _generic_params(Path(dataset_path), name)
+    return DatasetParams(_generic_entry(Path(dataset_path), name))

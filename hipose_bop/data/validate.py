@@ -27,11 +27,12 @@ import numpy as np
 from tqdm import tqdm
 
 from hipose_bop.data.bop import BopDataset, load_mesh_geometry
-from hipose_bop.data.io import load_json
+from hipose_bop.data.io import BopFormatError
+from hipose_bop.data.stores import detect_layout
 
 __all__ = ["dataset_location", "split_names", "validate_bop_dataset"]
 
-_SCENE_FILES = ("scene_camera.json", "scene_gt.json", "scene_gt_info.json")
+_SCENE_STEMS = ("scene_camera", "scene_gt", "scene_gt_info")
 
 
 def dataset_location(root: str | Path, name: str) -> tuple[Path, str]:
@@ -45,8 +46,10 @@ def dataset_location(root: str | Path, name: str) -> tuple[Path, str]:
 
 
 def _is_scene_folder(path: Path) -> bool:
+    # scene_camera.json, or a sensor's / stream's scene_camera_photoneo.json (BOP-Industrial, HOT3D)
     return path.is_dir() and path.name.isdigit() and (
-        any((path / f).is_file() for f in _SCENE_FILES) or any((path / d).is_dir() for d in ("rgb", "gray", "depth")))
+        any(any(path.glob(f"{stem}*.json")) for stem in _SCENE_STEMS)
+        or any((path / d).is_dir() for d in ("rgb", "gray", "depth")))
 
 
 def split_names(dataset: BopDataset) -> list[str]:
@@ -54,7 +57,15 @@ def split_names(dataset: BopDataset) -> list[str]:
     (``train_pbr``, ``test``, ...), sorted; folders of other numbered files (the training code labels
     ``<split>_GT/<scene>/``) are not splits."""
     return sorted(p.name for p in dataset.path.iterdir()
-                  if p.is_dir() and any(_is_scene_folder(s) for s in p.iterdir()))
+                  if p.is_dir() and (any(_is_scene_folder(s) for s in p.iterdir()) or _is_keyed_split(p)))
+
+
+def _is_keyed_split(path: Path) -> bool:
+    """An imagewise or webdataset split folder (``KEY.camera.json`` files, ``shard-*.tar``)."""
+    try:
+        return detect_layout(path) in ("imagewise", "webdataset")
+    except BopFormatError:
+        return False
 
 
 def _check_models(ds: BopDataset) -> tuple[list[str], set[int]]:
@@ -97,12 +108,13 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
         cam = ds.camera(split, scene_id, im_id)
         shape = (cam.height, cam.width)
         rgb = ds.rgb(split, scene_id, im_id)
-        depth = ds.depth_mm(split, scene_id, im_id)
+        depth = ds.depth_mm(split, scene_id, im_id) if ds.has_depth(split, scene_id) else None
     except (ValueError, OSError) as error:
         return [f"{where}: {error}"]
-    if rgb.shape != shape + (3,) or depth.shape != shape:
-        problems.append(f"{where}: rgb {rgb.shape} / depth {depth.shape} do not match camera {shape}")
-    if "scene_gt.json" not in present:
+    if rgb.shape != shape + (3,) or (depth is not None and depth.shape != shape):
+        problems.append(f"{where}: rgb {rgb.shape} / depth {None if depth is None else depth.shape} do not match "
+                        f"camera {shape}")
+    if "scene_gt" not in present:
         return problems
     try:
         gts = ds.gt(split, scene_id, im_id)
@@ -110,7 +122,7 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
         return problems + [f"{where}: {error}"]
     problems += [f"{where} gt {k}: obj_id {gt.obj_id} has no model" for k, gt in enumerate(gts)
                  if gt.obj_id not in model_ids]
-    if "scene_gt_info.json" not in present:
+    if "scene_gt_info" not in present:
         return problems
     try:
         infos = ds.gt_info(split, scene_id, im_id)
@@ -132,27 +144,27 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
 
 
 def _check_scene_files(ds: BopDataset, split: str, scene_id: int) -> tuple[list[str], set[str]]:
-    """Problems of the three scene JSON files (missing, unreadable, image ids that disagree) and the
-    names of those that could be read."""
-    folder = ds.scene_path(split, scene_id)
+    """Problems of the three scene JSON files of the evaluation stream (missing, unreadable, image ids
+    that disagree) and the stems of those that could be read."""
     keys: dict[str, set[int]] = {}
     problems = []
-    for filename in _SCENE_FILES:
+    try:
+        paths = {stem: ds.scene_source(split, scene_id, stem) for stem in _SCENE_STEMS}
+    except (ValueError, OSError) as error:  # a scene the registry places in no evaluation stream
+        return [str(error)], set()
+    for stem in paths:
         try:
-            data = load_json(folder / filename, keys_to_int=True)
+            keys[stem] = set(ds.scene_json(split, scene_id, stem))
         except (ValueError, OSError) as error:
             problems.append(str(error))  # names the file
             continue
-        if not isinstance(data, dict):
-            problems.append(f"{folder / filename}: expected an object keyed by image id")
-            continue
-        keys[filename] = set(data)
-    ref = keys.get("scene_camera.json")
-    for filename, ids in keys.items():
+    ref = keys.get("scene_camera")
+    for stem, ids in keys.items():
         if ref is not None and ids != ref:
             diff = sorted(ids ^ ref)[:5]
-            problems.append(f"{folder / filename}: lists other image ids than scene_camera.json (first differences "
-                            f"{diff})")
+            camera_name = paths["scene_camera"].rsplit("/", 1)[-1]
+            problems.append(f"{paths[stem]}: lists other image ids than {camera_name} (first "
+                            f"differences {diff})")
     return problems, set(keys)
 
 
@@ -200,12 +212,12 @@ def validate_bop_dataset(root: str | Path, name: str, *, splits: list[str] | Non
         for scene_id in ds.scene_ids(split):
             scene_problems, present = _check_scene_files(ds, split, scene_id)
             problems += scene_problems
-            if "scene_camera.json" not in present:
+            if "scene_camera" not in present:
                 continue  # the images of the scene are listed there
             for im_id in tqdm(ds.image_ids(split, scene_id), desc=f"validate {split}/{scene_id:06d}",
                               disable=not progress):
                 problems += _check_image(ds, split, scene_id, im_id, model_ids, present)
-                if split == ds.params.test_split and "scene_gt.json" in present:
+                if split == ds.params.test_split and "scene_gt" in present:
                     try:
                         test_counts[(scene_id, im_id)] = Counter(g.obj_id for g in ds.gt(split, scene_id, im_id))
                     except (ValueError, OSError):

@@ -322,7 +322,7 @@ class _ImageWorker:
                         row["mssd_mm"] = float("inf")
                     else:
                         row["mssd_mm"] = _mssd(R_e, t_e, gt.R, gt.t_mm, model, setup.device)
-                    row["mspd_px"] = _mspd(R_e, t_e, gt.R, gt.t_mm, K, model, setup.device)
+                    row["mspd_px"] = _mspd(R_e, t_e, gt.R, gt.t_mm, K, model, setup.device, camera.model)
                     rows.append(row)
         gt_rows = self.gt_rows(job, gts, camera, K)
         return rows, gt_rows
@@ -369,7 +369,9 @@ def _mssd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, model: _EvalMo
 
 
 def _mspd(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, K: NDArray, model: _EvalModel,
-          device: str | None) -> float:
+          device: str | None, camera_model: Any = None) -> float:
+    if camera_model is not None:  # a fisheye camera (HOT3D): pose_error_htt.mspd, on the CPU as the toolkit
+        return mspd(R_e, t_e, R_g, t_g, K, model.points, model.syms, project=camera_model.project)
     if device is None:
         return mspd(R_e, t_e, R_g, t_g, K, model.points, model.syms)
     return float(mspd_batch(R_e[None], t_e[None], R_g[None], t_g[None], K, model.points, model.syms, device)[0])
@@ -442,18 +444,14 @@ def digest_inputs(h: Any, results_csv: Path, ds: BopDataset, split: str, targets
     _file_digest(h, ds.models_dir("eval") / "models_info.json")
     for obj_id in sorted(obj_ids):
         _file_digest(h, ds.model_path(obj_id, "eval"))
-    if with_camera_and_depth:
-        _file_digest(h, ds.path / ds.params.camera_file)
+    camera_file = ds.camera_file_path(split)
+    if with_camera_and_depth and camera_file is not None:
+        _file_digest(h, camera_file)
     for scene_id in sorted({s for s, _ in images}):
-        scene = ds.scene_path(split, scene_id)
-        for name in ("scene_gt.json", "scene_gt_info.json", "scene_camera.json"):
-            _file_digest(h, scene / name)
+        ds.digest_scene(h, split, scene_id, ("scene_gt", "scene_gt_info", "scene_camera"))
     if with_camera_and_depth:
         for scene_id, im_id in images:
-            try:
-                _file_digest(h, ds.depth_path(split, scene_id, im_id))
-            except BopFormatError:
-                h.update(f"<no depth {scene_id}/{im_id}>".encode())
+            ds.digest_image(h, split, scene_id, im_id, "depth")
 
 
 def _cache_key(results_csv: Path, ds: BopDataset, split: str, targets: Sequence[Any], cfg: Bop19Config,
@@ -548,15 +546,26 @@ def dataset_and_split(results_csv: Path, dataset_root: str | os.PathLike[str], d
 
 
 def _resolve_split(ds: BopDataset, name_split: str | None, name_split_type: str | None, split: str | None) -> str:
-    if split is not None:
-        return split
-    if name_split is None:
-        return ds.params.test_split
-    if name_split_type:
-        return f"{name_split}_{name_split_type}"
-    if name_split == "test":
-        return ds.params.test_split  # e.g. tless -> test_primesense, as bop_toolkit's default split_type
-    return name_split
+    """The split folder: ``--split``, else the file name's split and split type, the split type
+    defaulting to the registry's (``hb-test`` -> ``test_primesense``, ``tudl-train`` -> ``train_render``),
+    as bop_toolkit's ``get_split_params``."""
+    return split if split is not None else ds.resolve_split(name_split, name_split_type)
+
+
+def scene_image_widths(ds: BopDataset, split: str, scene_ids: Iterable[int]) -> dict[str, int]:
+    """{scene id: W of the evaluation images} (MSPD's 640/W factor is per scene: HOT3D's Quest3 and Aria
+    scenes differ), as JSON-ready string keys."""
+    return {str(int(s)): int(ds.image_size(split, int(s))[0]) for s in scene_ids}
+
+
+def mspd_scale(meta: dict[str, Any], scene_ids: Any) -> NDArray[np.float64]:
+    """640 / W per row of ``scene_ids`` (eval_calc_scores: MSPD thresholds scale with the image width)."""
+    scenes = np.asarray(scene_ids, dtype=np.int64)
+    widths = meta.get("im_widths") or {}
+    if not widths:
+        return np.full(len(scenes), 640.0 / float(meta["im_width"]))
+    by_scene = {int(k): float(v) for k, v in widths.items()}
+    return np.array([640.0 / by_scene.get(int(s), float(meta["im_width"])) for s in scenes], dtype=np.float64)
 
 
 def compute_error_tables(
@@ -585,7 +594,10 @@ def compute_error_tables(
     root = Path(dataset_root)
     ds, split = dataset_and_split(results_csv, root, dataset, split)
     dataset = ds.name
-    delta = float(cfg.vsd_delta_mm if cfg.vsd_delta_mm is not None else ds.params.vsd_delta_mm)
+    refusal = ds.entry.bop19_refusal()
+    if refusal is not None:
+        raise BopFormatError(f"{results_csv}: {refusal}")
+    delta = float(cfg.vsd_delta_mm if cfg.vsd_delta_mm is not None else ds.params.vsd_delta_mm)  # type: ignore[arg-type]
 
     targets = ds.targets_bop19(cfg.targets_filename)
     _check_target_models(ds, targets, cfg.targets_filename)
@@ -635,6 +647,7 @@ def compute_error_tables(
         "dataset": dataset,
         "split": split,
         "im_width": int(ds.params.im_size[0]),
+        "im_widths": scene_image_widths(ds, split, scene_ids),
         "vsd_delta_mm": delta,
         "vsd_taus": list(cfg.vsd_taus),
         "diameters": {int(o): float(i.diameter_mm) for o, i in info.items()},
@@ -814,7 +827,7 @@ def score_error_tables(tables: ErrorTables, config: Bop19Config | None = None) -
         collect("vsd", f"tau={meta['vsd_taus'][k]}_", _match_all(tables, f"vsd_{k}", vsd_ths, ones), cfg.vsd_ths)
     collect("mssd", "", _match_all(tables, "mssd_mm", np.asarray(cfg.mssd_ths), 1.0 / diam if len(err) else ones),
             cfg.mssd_ths)
-    collect("mspd", "", _match_all(tables, "mspd_px", np.asarray(cfg.mspd_ths), ones * 640.0 / meta["im_width"]),
+    collect("mspd", "", _match_all(tables, "mspd_px", np.asarray(cfg.mspd_ths), mspd_scale(meta, err["scene_id"])),
             cfg.mspd_ths)
 
     def mean(values: dict[str, float] | list[float]) -> float:

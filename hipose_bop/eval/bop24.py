@@ -38,6 +38,7 @@ from hipose_bop import __version__
 from hipose_bop.atomic import atomic_path
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError, ensure_writable_dir, save_json_atomic
+from hipose_bop.dataset_registry import BOP24_MAX_ESTIMATES_DEFAULT, dataset_entry
 from hipose_bop.results import PoseEstimate, load_bop19_csv
 
 from . import bop19
@@ -73,9 +74,11 @@ class Bop24Config:
     targets_filename: str = "test_targets_bop24.json"
 
     def estimates_per_image(self, dataset: str) -> int:
+        """The cap of estimates kept per image: the config's, else the registry's (100; 200 for xyzibd)."""
         if self.max_num_estimates_per_image is not None:
             return int(self.max_num_estimates_per_image)
-        return 200 if dataset == "xyzibd" else 100
+        entry = dataset_entry(dataset)
+        return entry.bop24_max_estimates_per_image if entry is not None else BOP24_MAX_ESTIMATES_DEFAULT
 
 
 # (name in scores_bop24.json, error column, thresholds attribute, normalisation)
@@ -179,12 +182,12 @@ def _gt_table(ds: BopDataset, split: str, images: Sequence[tuple[int, int]]) -> 
     rows: list[dict[str, Any]] = []
     for rank, (scene_id, im_id) in enumerate(images):
         if not ds.has_gt_info(split, scene_id):
-            path = ds.scene_path(split, scene_id) / "scene_gt_info.json"
+            path = ds.scene_file(split, scene_id, "scene_gt_info")
             raise BopFormatError(f"{path}: not found; BOP24 needs the GT visibility (run `hipose-bop gt-info`)")
         gts = ds.gt(split, scene_id, im_id)
         infos = ds.gt_info(split, scene_id, im_id)
         if len(infos) != len(gts):
-            raise BopFormatError(f"{ds.scene_path(split, scene_id) / 'scene_gt_info.json'}: image {im_id} has "
+            raise BopFormatError(f"{ds.scene_file(split, scene_id, 'scene_gt_info')}: image {im_id} has "
                                  f"{len(infos)} records; expected {len(gts)} (one per scene_gt.json instance)")
         rows.extend({"scene_id": scene_id, "im_id": im_id, "gt_id": g, "obj_id": gt.obj_id,
                      "visib_fract": info.visib_fract, "im_rank": rank}
@@ -211,7 +214,7 @@ def _bop19_rows(results_csv: Path, ds: BopDataset, split: str, cache_root: Path,
         return None
     try:
         targets19 = ds.targets_bop19(cfg19.targets_filename)
-        key = bop19._cache_key(results_csv, ds, split, targets19, cfg19, float(ds.params.vsd_delta_mm),
+        key = bop19._cache_key(results_csv, ds, split, targets19, cfg19, float(ds.params.vsd_delta_mm or 0.0),
                                allow_non_rotation)
     except (BopFormatError, TypeError, ValueError):
         return None
@@ -300,7 +303,7 @@ def compute_detection_error_tables(
     n_pairs = sum(len(g.est_ids) * gt_counts.get((j.scene_id, j.im_id, g.obj_id), 0) for j in jobs for g in j.groups)
     workers = bop19._auto_workers(n_workers, len(jobs), n_pairs, with_vsd=False)
     cfg19 = bop19.Bop19Config(max_sym_disc_step=cfg.max_sym_disc_step)
-    setup = bop19._WorkerSetup(str(dataset_root), dataset, split, cfg19, float(ds.params.vsd_delta_mm), None,
+    setup = bop19._WorkerSetup(str(dataset_root), dataset, split, cfg19, float(ds.params.vsd_delta_mm or 0.0), None,
                                bop19.metric_backend_device(device), compute_vsd=False)
     rows = _run_jobs(jobs, setup, workers, progress, f"BOP24 errors {dataset}/{split}")
 
@@ -314,6 +317,7 @@ def compute_detection_error_tables(
         "dataset": dataset,
         "split": split,
         "im_width": int(ds.params.im_size[0]),
+        "im_widths": bop19.scene_image_widths(ds, split, sorted({s for s, _ in images})),
         "diameters": {int(o): float(i.diameter_mm) for o, i in info.items()},
         "obj_ids": [int(o) for o in ds.params.obj_ids] or sorted(info),
         "average_time_per_image": average_time,
@@ -413,7 +417,7 @@ def score_detection_tables(tables: bop19.ErrorTables, config: Bop24Config | None
         if norm == "diameter":
             values = values / diam  # division like eval_calc_scores (not times 1/d: last-bit equal)
         elif norm == "im_width":
-            values = (640.0 / meta["im_width"]) * values
+            values = bop19.mspd_scale(meta, err["scene_id"] if len(err) else []) * values
         tp = np.zeros((len(ths), len(est_obj)), dtype=bool)
         ignore = np.zeros((len(ths), len(est_obj)), dtype=bool)
         for sl, idx, (est_pos, gt_pos), rows in group_slices:

@@ -137,7 +137,7 @@ class CocoScores:
 
 
 def _split_images(ds: BopDataset, split: str, scene_id: int) -> set[int]:
-    if not ds.scene_path(split, scene_id).is_dir():
+    if not ds.split_path(split).is_dir() or scene_id not in ds.scene_ids(split):
         return set()
     return set(ds.image_ids(split, scene_id))
 
@@ -359,12 +359,7 @@ def _resolve(results: Path, dataset: str | None, split: str | None, root: Path) 
     dataset = dataset or name.dataset  # type: ignore[union-attr]  # name is set unless dataset was given
     ds = BopDataset(root, dataset)
     if split is None:
-        if name is None:
-            split = ds.params.test_split
-        elif name.split_type:
-            split = f"{name.split}_{name.split_type}"
-        else:
-            split = ds.params.test_split if name.split == "test" else name.split
+        split = ds.resolve_split(name.split if name else None, name.split_type if name else None)
     result_name = results.name.split(".")[0]
     return dataset, split, result_name
 

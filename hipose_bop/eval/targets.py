@@ -45,15 +45,15 @@ def enumerate_targets_bop19(ds: BopDataset, split: str, min_visib_fract: float =
     """BOP19 target records of a split (see the module docstring); needs ``scene_gt_info.json``."""
     out: list[dict[str, int]] = []
     for scene_id in (scene_ids if scene_ids is not None else _split_scene_ids(ds, split)):
-        scene = ds.scene_path(split, scene_id)
+        info_path = ds.scene_file(split, scene_id, "scene_gt_info")
         if not ds.has_gt_info(split, scene_id):
-            raise BopFormatError(f"{scene / 'scene_gt_info.json'}: not found (run `hipose-bop gt-info` first)")
-        scene_gt = load_json(scene / "scene_gt.json", keys_to_int=True)
+            raise BopFormatError(f"{info_path}: not found (run `hipose-bop gt-info` first)")
+        scene_gt = ds.scene_json(split, scene_id, "scene_gt")
         for im_id in sorted(scene_gt):
             gts = ds.gt(split, scene_id, im_id)
             infos = ds.gt_info(split, scene_id, im_id)
             if len(infos) != len(gts):
-                raise BopFormatError(f"{scene / 'scene_gt_info.json'}: image {im_id} has {len(infos)} records; "
+                raise BopFormatError(f"{info_path}: image {im_id} has {len(infos)} records; "
                                      f"expected {len(gts)} (one per scene_gt.json instance)")
             counts: dict[int, int] = {}  # insertion order = first appearance in scene_gt, as the toolkit
             for gt, info in zip(gts, infos):

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from hipose_bop.dataset_registry import REGISTRY
+
 __all__ = [
     "SYMMETRIC_PRESETS",
     "symmetric_obj_ids",
@@ -23,9 +25,10 @@ __all__ = [
     "auc_table",
 ]
 
+# Both presets come from the dataset registry: "paper" for the datasets HiPose reports on, "bop" for all.
 SYMMETRIC_PRESETS: dict[str, dict[str, tuple[int, ...]]] = {
-    "paper": {"lmo": (10, 11), "ycbv": (13, 16, 19, 20, 21), "tless": tuple(range(1, 31))},
-    "bop": {"lmo": (10, 11), "ycbv": (1, 13, 14, 16, 18, 19, 20, 21), "tless": tuple(range(1, 31))},
+    "paper": {name: e.literature_symmetric for name, e in REGISTRY.items() if e.in_hipose_paper},
+    "bop": {name: e.symmetric_obj_ids for name, e in REGISTRY.items()},
 }
 
 

@@ -23,6 +23,7 @@ the letter; speed comes from exact reformulations, not approximations:
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
@@ -290,16 +291,29 @@ def mssd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, pts: Ar
 
 
 def mspd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: ArrayLike,
-         pts: ArrayLike | PointModel, syms: Any) -> float:
+         pts: ArrayLike | PointModel, syms: Any,
+         project: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None) -> float:
     """Maximum Symmetry-aware Projection Distance [px]:
-    min over s of max over x of |pi(K, R_e, t_e, x) - pi(K, R_g R_s, R_g t_s + t_g, x)|."""
+    min over s of max over x of |pi(K, R_e, t_e, x) - pi(K, R_g R_s, R_g t_s + t_g, x)|.
+
+    project: a non-pinhole camera's projection of camera-frame points (..., 3) mm to pixels (..., 2)
+    (HOT3D's fisheye cameras, as bop_toolkit ``pose_error_htt.mspd``); None projects with K."""
     R_e, t_e, R_g, t_g = _mat3("R_e", R_e), _vec3("t_e", t_e), _mat3("R_g", R_g), _vec3("t_g", t_g)
     K = _mat3("K", K)
     model = as_point_model(pts)
     R_s, t_s = symmetries_to_arrays(syms)
     R_gs = R_g[None] @ R_s
     t_gs = t_s @ R_g.T + t_g
-    proj_est = _project(model.pts, K, R_e, t_e)
+    project_many: Callable[..., NDArray[np.float64]]
+    if project is None:
+        proj_est = _project(model.pts, K, R_e, t_e)
+        project_many = functools.partial(_project_many, K=K)
+    else:
+        camera_project = project
+        proj_est = camera_project(model.pts @ R_e.T + t_e)
+
+        def project_many(points: NDArray[np.float64], R: NDArray[np.float64], t: NDArray[np.float64]) -> NDArray:
+            return camera_project(points[None] @ np.swapaxes(R, 1, 2) + t[:, None, :])
 
     def max_px(index: NDArray[np.int64] | None) -> Callable:
         points = model.pts if index is None else model.pts[index]
@@ -310,7 +324,7 @@ def mspd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: Arra
             step = max(1, 2_000_000 // (3 * len(points)))  # bound the (S, N, 3) temporaries
             for start in range(0, len(ids), step):
                 sub = ids[start : start + step]
-                moved = _project_many(points, K, R_gs[sub], t_gs[sub])
+                moved = project_many(points, R=R_gs[sub], t=t_gs[sub])
                 out[start : start + step] = np.sqrt(np.max(np.sum((est[None] - moved) ** 2, axis=2), axis=1))
             return out
         return fn

@@ -31,6 +31,7 @@ import yaml
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256, read_text
+from hipose_bop.dataset_registry import REGISTRY
 from hipose_bop.eval.literature import evaluate_literature
 from hipose_bop.pipeline.demo import DemoRunConfig, prepare_demo_dataset, run_demo
 from hipose_bop.pipeline.run import RunConfig, run_label
@@ -52,7 +53,7 @@ __all__ = ["RealRunCheck", "check_real", "format_check_real", "load_runs", "repr
 
 _RUN_KEYS = {"id", "kind", "dataset", "simulation", "variants", "tables", "max_instances", "depth_variants",
              "results", "solvers", "detections", "image_set"}
-REAL_DATASETS = ("lmo", "ycbv", "tless")
+REAL_DATASETS = tuple(name for name, entry in REGISTRY.items() if entry.in_hipose_paper)  # HiPose reports on them
 
 
 def _log(message: str) -> None:

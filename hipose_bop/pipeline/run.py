@@ -227,7 +227,7 @@ def run(config: RunConfig) -> RunSummary:
             score_dir = out_dir / "scores" / csv_path.stem
             write_scores(scores, score_dir)
             summary.scores[variant] = scores.bop_json()
-    if config.evaluate and (dataset.scene_path(split, scene_ids[0]) / "scene_gt.json").is_file():
+    if config.evaluate and dataset.scene_file(split, scene_ids[0], "scene_gt").is_file():
         for variant, csv_path in summary.csv_paths.items():
             lit = evaluate_literature(csv_path, config.dataset_root, dataset.name, split, progress=False,
                                       image_set=config.image_set, min_score=config.min_score)

@@ -33,7 +33,7 @@ from scipy import ndimage
 
 from hipose_bop.data import BopDataset, atomic_write
 from hipose_bop.data.io import save_png_atomic
-from hipose_bop.eval.bop19 import Bop19Config, ErrorTables, compute_error_tables
+from hipose_bop.eval.bop19 import Bop19Config, ErrorTables, compute_error_tables, mspd_scale
 from hipose_bop.results import PoseEstimate, load_bop19_csv, parse_result_filename
 
 __all__ = [
@@ -156,7 +156,6 @@ def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
     for est in estimates:
         groups.setdefault((est.scene_id, est.im_id, est.obj_id), []).append(est)
     diameters = {int(k): float(v) for k, v in tables.meta["diameters"].items()}
-    scale = 640.0 / float(tables.meta["im_width"])
     errors = tables.errors
     views = []
     if len(errors):
@@ -170,7 +169,7 @@ def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
             best = int(np.lexsort((rows["mspd_px"].to_numpy(dtype=np.float64), mssd_all))[0])
             row = rows.iloc[best]
             mssd_rel = _finite(float(row["mssd_mm"])) / diameters[int(obj_id)]
-            mspd_norm = _finite(float(row["mspd_px"])) * scale
+            mspd_norm = _finite(float(row["mspd_px"])) * float(mspd_scale(tables.meta, [scene_id])[0])
             views.append(EstimateView(
                 scene_id=int(scene_id), im_id=int(im_id), obj_id=int(obj_id), est_id=int(est_id),
                 score=float(row["score"]), gt_id=int(row["gt_id"]), mssd_mm=float(row["mssd_mm"]),

@@ -76,4 +76,16 @@ def test_both_spellings_run_the_same_command(lmo_frame_root: Path, capsys: pytes
     assert errors[0] == ""
     assert errors[1] == ("hipose-bop inspect: warning: --dataset-root is deprecated and will be removed in the next "
                          "release; use --datasets-root\n")
-    assert outputs[0]["splits"]["test"] == {"scenes": 1, "images": 1}
+    assert outputs[0]["splits"]["test"] == {"layout": "scenewise", "scenes": 1, "images": 1}
+
+
+def test_bop_path_is_the_default_datasets_root(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """As in the BOP toolkit (config.datasets_path), $BOP_PATH stands in for a required --datasets-root;
+    an explicit --datasets-root still wins, and without either the option stays required."""
+    monkeypatch.setenv("BOP_PATH", str(tmp_path / "bop"))
+    evaluate = _subparsers()["evaluate"]
+    assert evaluate.parse_args(["x.csv"]).datasets_root == tmp_path / "bop"
+    assert evaluate.parse_args(["x.csv", "--datasets-root", "other"]).datasets_root == Path("other")
+    monkeypatch.delenv("BOP_PATH")
+    with pytest.raises(SystemExit):
+        _subparsers()["evaluate"].parse_args(["x.csv"])
