@@ -18,12 +18,20 @@ One module for every kind the package writes:
   :func:`move_into_place` (the one rename of a finished file or folder, for multi-file commits such
   as GT-info's journal) and :func:`remove_stale_temps` (leftovers of killed processes).
 
+Every ``OSError`` they raise names the target, never the temp file or stage folder (a full disk,
+no permission, a failed rename: ``OUT.csv: No space left on device``): an error that names the temp
+file, a file inside the stage, or no file at all (``write(2)`` on a full disk) is raised again as
+an ``OSError`` of the same errno naming the target (the original is its ``__cause__``); an error
+naming another file (an input read inside the ``with`` block) is left as it is. ``torch.save``'s
+``RuntimeError`` on a failed write becomes such an ``OSError`` too.
+
 ``tests/test_architecture.py`` bans ``os.replace``/``os.rename``/``shutil.move`` everywhere else.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import gzip
 import json
 import os
@@ -31,7 +39,7 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, NoReturn
 
 __all__ = [
     "atomic_folder",
@@ -80,15 +88,56 @@ def _remove(path: Path) -> None:
             path.unlink()
 
 
+def _naming_target(error: OSError, temp: str | None, target: Path, unnamed: bool = True) -> OSError:
+    """``error`` as an OSError naming ``target`` when it names the temp file ``temp`` (or a file inside
+    it, for a stage folder), a not-yet-known temp name beside the target (``temp`` None: mkstemp and
+    mkdtemp), or, with ``unnamed``, no file at all (write(2) on the temp file's descriptor); otherwise
+    ``error`` itself (it is about another file)."""
+    name = error.filename
+    if isinstance(name, bytes):
+        name = os.fsdecode(name)
+    if name is None or isinstance(name, int):
+        if not unnamed:
+            return error
+        new_name = str(target)
+    elif temp is None:
+        if Path(name).parent != target.parent:
+            return error
+        new_name = str(target)
+    else:
+        name = os.fspath(name)
+        if name == temp:
+            new_name = str(target)
+        elif name.startswith(temp + os.sep):
+            new_name = str(target) + name[len(temp):]
+        else:
+            return error
+    # OSError(errno, ...) gives the errno's subclass (PermissionError, ...), as the original had.
+    return OSError(error.errno, error.strerror or str(error) or type(error).__name__, new_name)
+
+
+def _raise_naming_target(error: OSError, temp: str | None, target: Path, unnamed: bool = True) -> NoReturn:
+    """Raise ``error`` again, as an OSError naming ``target`` where :func:`_naming_target` says so."""
+    renamed = _naming_target(error, temp, target, unnamed)
+    if renamed is error:
+        raise error
+    raise renamed from error
+
+
 def _temp_file(path: Path) -> tuple[int, str]:
     """A unique temp file ``.<name>.<random>.tmp`` beside ``path``, with the user's file mode."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as error:
+        _raise_naming_target(error, None, path)
     try:
         os.fchmod(fd, default_file_mode())
-    except BaseException:
+    except BaseException as error:
         os.close(fd)
         os.unlink(tmp_name)
+        if isinstance(error, OSError):
+            _raise_naming_target(error, tmp_name, path)
         raise
     return fd, tmp_name
 
@@ -106,6 +155,10 @@ def atomic_write(path: PathLike, mode: str = "w", **open_kwargs: Any) -> Iterato
         with os.fdopen(fd, mode, **open_kwargs) as handle:
             yield handle
         move_into_place(tmp_name, path)
+    except OSError as error:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp_name)
+        _raise_naming_target(error, tmp_name, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
@@ -124,6 +177,10 @@ def atomic_path(path: PathLike) -> Iterator[Path]:
     try:
         yield Path(tmp_name)
         move_into_place(tmp_name, path)
+    except OSError as error:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp_name)
+        _raise_naming_target(error, tmp_name, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp_name)
@@ -174,15 +231,38 @@ def save_torch_atomic(path: PathLike, payload: Any) -> Path:
     import torch  # lazy: floor 0 imports only the stdlib, and torch is heavy
 
     with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+        try:
+            torch.save(payload, tmp)
+        except RuntimeError as error:
+            # torch's C++ writer reports a failed write (a full disk: "basic_ios::clear: iostream
+            # error") as RuntimeError, without errno or file: an OSError naming the target instead.
+            if not any(word in str(error) for word in _TORCH_WRITE_ERRORS):
+                raise
+            raise OSError(_write_errno(Path(path).parent), f"cannot write the file ({error})", str(path)) from error
     return Path(path)
+
+
+# Words of torch.save's RuntimeErrors that mean the write itself failed (PyTorchStreamWriter, iostream).
+_TORCH_WRITE_ERRORS = ("iostream error", "failed writing", "cannot be opened", "unexpected pos", "write failed")
+
+
+def _write_errno(folder: Path) -> int:
+    """ENOSPC when ``folder``'s file system has no space left, else EIO (for writers that lose errno)."""
+    with contextlib.suppress(OSError):
+        stat = os.statvfs(folder)
+        if stat.f_bavail == 0 or stat.f_favail == 0:
+            return errno.ENOSPC
+    return errno.EIO
 
 
 def _stage_folder(final: Path) -> Path:
     """A unique, empty stage folder ``.<name>.tmp<PID>.<random>`` beside ``final`` (the PID lets
     :func:`remove_stale_temps` tell a killed writer's leftovers from a live one's)."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp{os.getpid()}.", dir=final.parent))
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp{os.getpid()}.", dir=final.parent))
+    except OSError as error:
+        _raise_naming_target(error, None, final)
 
 
 def swap_in_folder(staged: PathLike, final: PathLike, aside: PathLike | None = None) -> Path:
@@ -224,6 +304,11 @@ def atomic_folder(final: PathLike, if_exists: Literal["replace", "keep"] = "repl
                 _remove(stage)  # lost a race with another writer: theirs stays
         else:
             _remove(stage)
+    except OSError as error:
+        _remove(stage)
+        # A file written inside the stage is named as it will be in ``final``. An error naming no
+        # file comes from the caller's block, not from a write of ours: it is left as it is.
+        _raise_naming_target(error, str(stage), final, unnamed=False)
     except BaseException:
         _remove(stage)
         raise

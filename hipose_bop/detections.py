@@ -12,17 +12,23 @@ Formats (`docs/bop_rules.md` §7, `docs/method.md` §9.5):
 
 Boxes are ``[x, y, w, h]`` in float pixels, top-left corner. Times are seconds per image; a time
 that is missing or negative in a file (BOP writes -1 for "unknown") is stored as NaN.
-Layer 1: imports only numpy, json, gzip and pycocotools.
+
+Files are untrusted: they are read under the size cap of :mod:`hipose_bop.bounded_read` (a gzip
+bomb is refused in one line) and parsed record by record (the top-level list or dict is never held
+as Python objects next to the detections). A box under 1 px wide or high has no pixel once
+int()-truncated as the original does: the reader warns once per file (count, first record) and
+keeps it (``empty_boxes="keep"``, the file as it is: the summary, COCO evaluation) or drops it
+(``"drop"``: runs, so the network never sees it).
+Layer 1: imports only numpy, json and pycocotools (and floor 0).
 """
 
 from __future__ import annotations
 
-import gzip
 import json
 import math
 import os
+import re
 import warnings
-import zlib
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,8 +39,11 @@ from numpy.typing import NDArray
 from pycocotools import mask as mask_utils
 
 from hipose_bop.atomic import write_bytes_atomic, write_gzip_atomic
+from hipose_bop.bounded_read import read_input_bytes
 
 FORMATS = ("dict", "coco", "gt_oracle")
+EMPTY_BOX_POLICIES = ("keep", "drop")
+MIN_BOX_SIDE_PX = 1.0  # a box narrower or lower has no pixel once int()-truncated (the original's loader)
 _FORMAT_ALIASES = {
     "auto": "auto",
     "dict": "dict",
@@ -55,7 +64,7 @@ class DetectionFormatError(ValueError):
     """A detection file or record does not have the expected form (message names file and record)."""
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, slots=True)  # slots: ~40% less memory for a million detections
 class Detection:
     """One 2D detection.
 
@@ -183,6 +192,8 @@ def _fail(path: str, where: str, message: str) -> DetectionFormatError:
 
 
 def _as_int(value: Any, path: str, where: str, name: str) -> int:
+    if type(value) is int:  # the common case, first
+        return value
     # JSON ints only; bool is an int subclass in Python and would silently pass.
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _fail(path, where, f"field '{name}' must be an integer, got {value!r}")
@@ -192,9 +203,21 @@ def _as_int(value: Any, path: str, where: str, name: str) -> int:
 
 
 def _as_float(value: Any, path: str, where: str, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(path, where, f"field '{name}' must be a finite number, got {value!r}")
+    if type(value) is float and math.isfinite(value):  # the common case, first
+        return value
+    # an int beyond the float range (JSON has no limit) is not finite either: math.isfinite would overflow
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or (isinstance(value, int) and abs(value) > _FLOAT_MAX) or not math.isfinite(value)):
+        raise _fail(path, where, f"field '{name}' must be a finite number, got {_short(value)}")
     return float(value)
+
+
+_FLOAT_MAX = int(np.finfo(np.float64).max)
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:40]}... ({len(text)} characters)"
 
 
 def _as_time(value: Any, path: str, where: str) -> float:
@@ -213,12 +236,41 @@ def _as_bbox(value: Any, path: str, where: str, name: str) -> NDArray[np.float64
     return box
 
 
-def _warn_empty_boxes(detections: Sequence[Detection], wheres: Sequence[str], path: str) -> None:
-    """One warning per file for boxes of zero width or height (kept: filters may drop them)."""
-    empty = [i for i, d in enumerate(detections) if d.bbox_xywh[2] == 0 or d.bbox_xywh[3] == 0]
-    if empty:
-        warnings.warn(f"{path}: {len(empty)} detection(s) with a box of zero width or height "
-                      f"(first: {wheres[empty[0]]}, box {detections[empty[0]].bbox_xywh.tolist()})", stacklevel=3)
+def box_has_pixel(box_xywh: Any) -> bool:
+    """Whether a box [x, y, w, h] keeps a pixel once int()-truncated: w >= 1 and h >= 1 px."""
+    return bool(box_xywh[2] >= MIN_BOX_SIDE_PX and box_xywh[3] >= MIN_BOX_SIDE_PX)
+
+
+@dataclass
+class _EmptyBoxes:
+    """The boxes without a pixel of one file: their indices among the detections and the first record."""
+
+    indices: list[int] = field(default_factory=list)
+    first: str = ""
+
+    def note(self, index: int, where: str, det: Detection) -> None:
+        if not box_has_pixel(det.bbox_xywh):
+            if not self.indices:
+                self.first = f"{where}, box {det.bbox_xywh.tolist()}"
+            self.indices.append(index)
+
+    def apply(self, detections: list[Detection], path: str, policy: str) -> list[Detection]:
+        """One warning per file; with policy "drop" the detections without them."""
+        if not self.indices:
+            return detections
+        what = (f"{path}: {len(self.indices)} detection(s) with a box under 1 px wide or high (zero width or "
+                "height once int()-truncated: nothing to crop)")
+        if policy == "drop":
+            warnings.warn(f"{what} dropped (first: {self.first})", stacklevel=4)
+            bad = set(self.indices)
+            return [d for i, d in enumerate(detections) if i not in bad]
+        warnings.warn(f"{what}; kept here, run and predict drop them (first: {self.first})", stacklevel=4)
+        return detections
+
+
+def _check_policy(empty_boxes: str) -> None:
+    if empty_boxes not in EMPTY_BOX_POLICIES:
+        raise ValueError(f"empty_boxes must be one of {EMPTY_BOX_POLICIES}, got {empty_boxes!r}")
 
 
 def _rle_string_counts(counts: str) -> list[int] | None:
@@ -276,32 +328,94 @@ def _as_rle(value: Any, path: str, where: str) -> dict[str, Any] | None:
     return {"counts": counts, "size": [height, width]}
 
 
-def _read_json(path: Path) -> Any:
-    if not path.is_file():
-        raise FileNotFoundError(f"detection file not found: {path}")
+def _read_text(path: Path) -> str:
+    """The UTF-8 text of a detection file (gunzipped when gzip), read under the input size cap."""
     if path.is_dir():
         raise DetectionFormatError(f"{path}: is a folder; expected a detection JSON file")
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise DetectionFormatError(f"{path}: cannot read the detection file ({error.strerror or error})") from None
-    if path.suffix == ".gz" and raw[:2] != b"\x1f\x8b":
-        raise DetectionFormatError(f"{path}: name ends in .gz but the content is not gzip (expected a gzip stream)")
-    if raw[:2] == b"\x1f\x8b":  # gzip magic, whatever the extension says
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError, zlib.error) as error:
-            raise DetectionFormatError(f"{path}: truncated or corrupt gzip stream ({error})") from None
+    if not path.is_file():
+        raise FileNotFoundError(f"detection file not found: {path}")
+    raw = read_input_bytes(path, what="detection file", error=DetectionFormatError)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
         raise DetectionFormatError(f"{path}: byte {error.start} is not UTF-8; expected UTF-8 JSON") from None
+    del raw
+    return text[1:] if text.startswith("\ufeff") else text
+
+
+_WHITESPACE = re.compile(r"[ \t\n\r]*")
+_DECODER = json.JSONDecoder()
+
+
+def _json_failure(path: str, error: Exception) -> DetectionFormatError:
+    if isinstance(error, RecursionError):
+        return DetectionFormatError(f"{path}: JSON nested too deeply")
+    if isinstance(error, json.JSONDecodeError):
+        return DetectionFormatError(f"{path}: not valid JSON: {error}")
+    # json raises a plain ValueError for an integer over Python's digit limit
+    return DetectionFormatError(f"{path}: not valid JSON: {' '.join(str(error).split())}")
+
+
+def _decode_value(text: str, index: int, path: str) -> tuple[Any, int]:
     try:
-        return json.loads(text[1:] if text.startswith("\ufeff") else text)
-    except json.JSONDecodeError as error:
-        raise DetectionFormatError(f"{path}: not valid JSON: {error}") from error
-    except RecursionError:
-        raise DetectionFormatError(f"{path}: JSON nested too deeply") from None
+        return _DECODER.raw_decode(text, index)
+    except (ValueError, RecursionError) as error:
+        raise _json_failure(path, error) from None
+
+
+def _skip(text: str, index: int) -> int:
+    match = _WHITESPACE.match(text, index)
+    assert match is not None  # "*" always matches
+    return match.end()
+
+
+def _expect(text: str, index: int, path: str, what: str) -> DetectionFormatError:
+    return _json_failure(path, json.JSONDecodeError(what, text, index))
+
+
+def _stream_items(text: str, start: int, path: str, is_object: bool) -> Iterator[tuple[Any, Any]]:
+    """(key, value) of a top-level JSON object, or (index, value) of a top-level array, one at a time
+    (json.loads would hold the whole document as Python objects next to the detections)."""
+    close = "}" if is_object else "]"
+    index = _skip(text, start + 1)
+    count = 0
+    if text.startswith(close, index):
+        index += 1
+    else:
+        while True:
+            if is_object:
+                if not text.startswith('"', index):
+                    raise _expect(text, index, path, "Expecting property name enclosed in double quotes")
+                key, index = _decode_value(text, index, path)
+                index = _skip(text, index)
+                if not text.startswith(":", index):
+                    raise _expect(text, index, path, "Expecting ':' delimiter")
+                index = _skip(text, index + 1)
+            else:
+                key = count
+            value, index = _decode_value(text, index, path)
+            yield key, value
+            count += 1
+            index = _skip(text, index)
+            if text.startswith(",", index):
+                index = _skip(text, index + 1)
+            elif text.startswith(close, index):
+                index += 1
+                break
+            else:
+                raise _expect(text, index, path, "Expecting ',' delimiter")
+    if _skip(text, index) != len(text):
+        raise _expect(text, _skip(text, index), path, "Extra data")
+
+
+def _top_level(text: str, path: str) -> tuple[str, int]:
+    """("dict" | "coco" | "other", index of the opening bracket) of a JSON document."""
+    index = _skip(text, 0)
+    if text.startswith("{", index):
+        return "dict", index
+    if text.startswith("[", index):
+        return "coco", index
+    return "other", index
 
 
 def _image_times(
@@ -323,19 +437,23 @@ def _image_times(
 # ----------------------------------------------------------------------------- formats
 
 
-def dict_records_to_detections(data: Any, path: str = "<dict>") -> DetectionSet:
-    """Parse the "scene/im"-keyed dict format (already loaded JSON) into a DetectionSet."""
-    if not isinstance(data, dict):
-        raise _fail(path, "top level", f"expected a dict keyed 'scene_id/im_id', got {type(data).__name__}")
+def _image_key(key: Any, path: str) -> ImageKey:
+    parts = str(key).split("/")
+    if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
+        raise _fail(path, f"key {key!r}", "expected 'scene_id/im_id' with non-negative integers, e.g. '2/3'")
+    return int(parts[0]), int(parts[1])
+
+
+def _dict_detections(items: Iterable[tuple[Any, Any]], path: str, empty_boxes: str) -> DetectionSet:
     detections: list[Detection] = []
-    wheres: list[str] = []
-    keys: list[ImageKey] = []
-    for key, records in data.items():
-        parts = str(key).split("/")
-        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
-            raise _fail(path, f"key {key!r}", "expected 'scene_id/im_id' with non-negative integers, e.g. '2/3'")
-        image_key = (int(parts[0]), int(parts[1]))
-        keys.append(image_key)
+    empty = _EmptyBoxes()
+    keys: dict[ImageKey, Any] = {}
+    for key, records in items:
+        image_key = _image_key(key, path)
+        if image_key in keys:  # json.loads would keep the last silently; "2/3" and "02/3" are one image
+            raise _fail(path, f"key {key!r}", f"repeats image {image_key[0]}/{image_key[1]} of key "
+                        f"{keys[image_key]!r}; expected one key per image")
+        keys[image_key] = key
         if not isinstance(records, list):
             raise _fail(path, f"key {key!r}", f"expected a list of detections, got {type(records).__name__}")
         for index, record in enumerate(records):
@@ -345,32 +463,37 @@ def dict_records_to_detections(data: Any, path: str = "<dict>") -> DetectionSet:
             for name in ("bbox_est", "obj_id", "score"):
                 if name not in record:
                     raise _fail(path, where, f"missing field '{name}'")
-            detections.append(
-                Detection(
-                    scene_id=image_key[0],
-                    im_id=image_key[1],
-                    obj_id=_as_int(record["obj_id"], path, where, "obj_id"),
-                    bbox_xywh=_as_bbox(record["bbox_est"], path, where, "bbox_est"),
-                    score=_as_float(record["score"], path, where, "score"),
-                    time_s=_as_time(record.get("time"), path, where),
-                )
+            det = Detection(
+                scene_id=image_key[0],
+                im_id=image_key[1],
+                obj_id=_as_int(record["obj_id"], path, where, "obj_id"),
+                bbox_xywh=_as_bbox(record["bbox_est"], path, where, "bbox_est"),
+                score=_as_float(record["score"], path, where, "score"),
+                time_s=_as_time(record.get("time"), path, where),
             )
-            wheres.append(where)
-    _warn_empty_boxes(detections, wheres, path)
+            empty.note(len(detections), where, det)
+            detections.append(det)
     times, inconsistent = _image_times(detections, keys)
+    detections = empty.apply(detections, path, empty_boxes)
     return DetectionSet(detections, times, "dict", path, inconsistent)
 
 
-def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bool = False) -> DetectionSet:
-    """Parse the BOP 2022/2023 COCO-style list (already loaded JSON) into a DetectionSet.
+def dict_records_to_detections(data: Any, path: str = "<dict>", empty_boxes: str = "keep") -> DetectionSet:
+    """Parse the "scene/im"-keyed dict format (already loaded JSON) into a DetectionSet.
 
-    decode_masks: decode every `segmentation` RLE into `Detection.mask` ((H, W) bool) at load time;
-    off by default because a full BOP file would need gigabytes (use `detection_to_mask` instead).
+    empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
     """
-    if not isinstance(data, list):
-        raise _fail(path, "top level", f"expected a list of COCO-style records, got {type(data).__name__}")
+    _check_policy(empty_boxes)
+    if not isinstance(data, dict):
+        raise _fail(path, "top level", f"expected a dict keyed 'scene_id/im_id', got {type(data).__name__}")
+    return _dict_detections(data.items(), path, empty_boxes)
+
+
+def _coco_detections(records: Iterable[tuple[Any, Any]], path: str, decode_masks: bool,
+                     empty_boxes: str) -> DetectionSet:
     detections: list[Detection] = []
-    for index, record in enumerate(data):
+    empty = _EmptyBoxes()
+    for index, record in records:
         where = f"record {index}"
         if not isinstance(record, dict):
             raise _fail(path, where, f"expected a dict, got {type(record).__name__}")
@@ -378,22 +501,36 @@ def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bo
             if name not in record:
                 raise _fail(path, where, f"missing field '{name}'")
         rle = _as_rle(record.get("segmentation"), path, where)
-        detections.append(
-            Detection(
-                scene_id=_as_int(record["scene_id"], path, where, "scene_id"),
-                im_id=_as_int(record["image_id"], path, where, "image_id"),
-                obj_id=_as_int(record["category_id"], path, where, "category_id"),
-                bbox_xywh=_as_bbox(record["bbox"], path, where, "bbox"),
-                score=_as_float(record["score"], path, where, "score"),
-                time_s=_as_time(record.get("time"), path, where),
-                segmentation_rle=rle,
-            )
+        det = Detection(
+            scene_id=_as_int(record["scene_id"], path, where, "scene_id"),
+            im_id=_as_int(record["image_id"], path, where, "image_id"),
+            obj_id=_as_int(record["category_id"], path, where, "category_id"),
+            bbox_xywh=_as_bbox(record["bbox"], path, where, "bbox"),
+            score=_as_float(record["score"], path, where, "score"),
+            time_s=_as_time(record.get("time"), path, where),
+            segmentation_rle=rle,
         )
-    _warn_empty_boxes(detections, [f"record {i}" for i in range(len(detections))], path)
+        empty.note(len(detections), where, det)
+        detections.append(det)
+    times, inconsistent = _image_times(detections, (d.image_key for d in detections))
+    detections = empty.apply(detections, path, empty_boxes)
     if decode_masks:
         detections = decode_detection_masks(detections)
-    times, inconsistent = _image_times(detections, (d.image_key for d in detections))
     return DetectionSet(detections, times, "coco", path, inconsistent)
+
+
+def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bool = False,
+                               empty_boxes: str = "keep") -> DetectionSet:
+    """Parse the BOP 2022/2023 COCO-style list (already loaded JSON) into a DetectionSet.
+
+    decode_masks: decode every `segmentation` RLE into `Detection.mask` ((H, W) bool) at load time;
+    off by default because a full BOP file would need gigabytes (use `detection_to_mask` instead).
+    empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
+    """
+    _check_policy(empty_boxes)
+    if not isinstance(data, list):
+        raise _fail(path, "top level", f"expected a list of COCO-style records, got {type(data).__name__}")
+    return _coco_detections(enumerate(data), path, decode_masks, empty_boxes)
 
 
 def detect_format(data: Any) -> str:
@@ -405,25 +542,45 @@ def detect_format(data: Any) -> str:
     raise DetectionFormatError(f"cannot tell the detection format of a top-level {type(data).__name__}")
 
 
-def load_detections(path: str | os.PathLike[str], format: str = "auto", decode_masks: bool = False) -> DetectionSet:
+def load_detections(path: str | os.PathLike[str], format: str = "auto", decode_masks: bool = False,
+                    empty_boxes: str = "keep") -> DetectionSet:
     """Load a detection file (dict or COCO format, plain or gzip JSON).
 
     format: "auto" (dict -> "dict", list -> "coco"), "dict" (aliases hipose/fcos/gdrnet/yolox) or
-    "coco" (aliases bop22/bop23). Raises DetectionFormatError naming the file and the bad record.
+    "coco" (aliases bop22/bop23). empty_boxes: "keep" (the file as it is) or "drop" (runs) the boxes
+    under 1 px wide or high, with one warning per file either way. The file is read under the input
+    size cap (:mod:`hipose_bop.bounded_read`) and parsed record by record. Raises DetectionFormatError
+    naming the file and the bad record.
     """
     fmt = _FORMAT_ALIASES.get(str(format).lower())
     if fmt is None:
         raise ValueError(f"unknown detection format {format!r}; expected one of {sorted(_FORMAT_ALIASES)}")
+    _check_policy(empty_boxes)
     path = Path(path)
-    data = _read_json(path)
-    if fmt == "auto":
+    spath = str(path)
+    text = _read_text(path)
+    found, start = _top_level(text, spath)
+    if found == "other":  # not a container: json.loads gives the syntax error or the type to refuse
         try:
-            fmt = detect_format(data)
-        except DetectionFormatError as error:
-            raise DetectionFormatError(f"{path}: {error}") from None
+            data = json.loads(text)
+        except (ValueError, RecursionError) as error:
+            raise _json_failure(spath, error) from None
+        if fmt == "auto":
+            try:
+                fmt = detect_format(data)
+            except DetectionFormatError as error:
+                raise DetectionFormatError(f"{path}: {error}") from None
+        if fmt == "dict":
+            return dict_records_to_detections(data, spath, empty_boxes)
+        return coco_records_to_detections(data, spath, decode_masks, empty_boxes)
+    fmt = found if fmt == "auto" else fmt
+    if fmt != found:
+        expected = "a dict keyed 'scene_id/im_id'" if fmt == "dict" else "a list of COCO-style records"
+        raise _fail(spath, "top level", f"expected {expected}, got {'dict' if found == 'dict' else 'list'}")
+    items = _stream_items(text, start, spath, is_object=found == "dict")
     if fmt == "dict":
-        return dict_records_to_detections(data, str(path))
-    return coco_records_to_detections(data, str(path), decode_masks=decode_masks)
+        return _dict_detections(items, spath, empty_boxes)
+    return _coco_detections(items, spath, decode_masks, empty_boxes)
 
 
 # ----------------------------------------------------------------------------- masks
@@ -576,7 +733,10 @@ def gt_info_to_detections(
 
 
 def filter_by_score(dets: DetectionSet, min_score: float) -> DetectionSet:
-    """Keep detections with score >= min_score (HiPose test time uses 0.5)."""
+    """Keep detections with score >= min_score (HiPose test time uses 0.5). A NaN or infinite threshold
+    is refused: NaN would drop every detection without a word."""
+    if not math.isfinite(min_score):
+        raise ValueError(f"min_score must be a finite number, got {min_score!r}")
     return dets.with_detections([d for d in dets.detections if d.score >= min_score])
 
 
@@ -673,12 +833,13 @@ def truncate_boxes_xywh(boxes_xywh: NDArray[np.float64]) -> NDArray[np.int64]:
 
 
 def clip_detections(dets: DetectionSet, width: int, height: int, drop_empty: bool = True) -> DetectionSet:
-    """Clip every box to the image; drop_empty removes boxes with no area left inside the image.
+    """Clip every box to the image; drop_empty removes boxes with no pixel left inside the image (under
+    1 px wide or high, `box_has_pixel`: the crop of such a box would be empty once int()-truncated).
     Not done by the original before padding (an option of runs: ``--clip-boxes``)."""
     clipped = clip_boxes_xywh(dets.boxes_xywh(), width, height)
     kept = [
         _replace(d, bbox_xywh=box) for d, box in zip(dets.detections, clipped)
-        if not drop_empty or (box[2] > 0 and box[3] > 0)
+        if not drop_empty or box_has_pixel(box)
     ]
     return dets.with_detections(kept)
 

@@ -13,10 +13,12 @@ warning, and score and time must be finite.
 
 from __future__ import annotations
 
+import hashlib
+import itertools
 import os
 import re
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.atomic import atomic_write
+from hipose_bop.bounded_read import iter_input_lines
 
 __all__ = [
     "BOP19_HEADER",
@@ -206,41 +209,35 @@ def _parse_row(
     return est, problems
 
 
-def _read_lines(path: Path) -> list[str]:
+def _read_lines(path: Path) -> Iterator[str]:
+    """The lines of a results CSV, streamed under the input size cap (hipose_bop.bounded_read): split on
+    "\\n" only, like iterating a file (a final newline does not create an empty line), "\\r" stripped."""
     if path.is_dir():
         raise ValueError(f"{path}: is a folder; expected a BOP19 results CSV file")
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise ValueError(f"{path}: cannot read the results CSV ({error.strerror or error})") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as error:
-        line_no = raw[: error.start].count(b"\n") + 1
-        raise ValueError(f"{path}:{line_no}: byte {error.start} is not UTF-8; expected UTF-8 text") from None
-    # splitlines on "\n" only, like iterating a file; a final newline does not create an empty line.
-    lines = text.split("\n")
-    if lines and lines[-1] == "":
-        lines.pop()
-    return [line.rstrip("\r") for line in lines]
+    for line_no, (offset, raw) in enumerate(iter_input_lines(path, what="results CSV"), start=1):
+        try:
+            yield raw.decode("utf-8").rstrip("\r")
+        except UnicodeDecodeError as error:
+            raise ValueError(f"{path}:{line_no}: byte {offset + error.start} is not UTF-8; "
+                             "expected UTF-8 text") from None
 
 
 def _scan(path: Path, allow_non_rotation: bool = False) -> tuple[list[PoseEstimate], list[Problem]]:
     spath = str(path)
-    lines = _read_lines(path)
     problems: list[Problem] = []
     estimates: list[PoseEstimate] = []
-    start = 0
-    if lines and BOP19_HEADER in lines[0]:
-        if lines[0].lstrip(_BOM) != BOP19_HEADER:
-            problems.append(Problem(spath, 1, "header", lines[0], f"header must be exactly {BOP19_HEADER!r}"))
-        start = 1
+    lines = _read_lines(path)
+    first = next(lines, None)
+    rows: Iterable[str] = lines
+    first_row = 2
+    if first is not None and BOP19_HEADER in first:
+        if first.lstrip(_BOM) != BOP19_HEADER:
+            problems.append(Problem(spath, 1, "header", first, f"header must be exactly {BOP19_HEADER!r}"))
     else:
-        problems.append(
-            Problem(spath, 1, "header", lines[0] if lines else "", f"line 1 must be the header {BOP19_HEADER!r}")
-        )
-    for index in range(start, len(lines)):
-        est, row_problems = _parse_row(spath, index + 1, lines[index], allow_non_rotation)
+        problems.append(Problem(spath, 1, "header", first or "", f"line 1 must be the header {BOP19_HEADER!r}"))
+        rows, first_row = itertools.chain([] if first is None else [first], lines), 1
+    for line_no, line in enumerate(rows, start=first_row):
+        est, row_problems = _parse_row(spath, line_no, line, allow_non_rotation)
         problems.extend(row_problems)
         if est is not None:
             estimates.append(est)
@@ -304,17 +301,20 @@ def check_consistent_timings(estimates: Sequence[PoseEstimate]) -> list[tuple[in
     return [(int(uniq[i, 0]), int(uniq[i, 1]), float(t_min[i]), float(t_max[i])) for i in bad]
 
 
-def estimates_to_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int], float] | None:
+def estimates_to_image_times(estimates: Sequence[PoseEstimate],
+                             source: str | os.PathLike[str] = "results") -> dict[tuple[int, int], float] | None:
     """Per-image time {(scene_id, im_id): time_s}, or None when times are unavailable (any
     estimate with time < 0), as bop_toolkit sets ``times_available = False``.
 
-    Raises ValueError when the times of one image differ by more than 1 ms.
+    Raises ValueError naming ``source`` (the results file) when the times of one image differ by more
+    than 1 ms.
     """
     bad = check_consistent_timings(estimates)
     if bad:
         scene_id, im_id, _, _ = bad[0]
         raise ValueError(
-            f"The running time for scene {scene_id} and image {im_id} is not the same for all estimates."
+            f"{source}: the running time for scene {scene_id} and image {im_id} is not the same for all "
+            "estimates (expected one time per image, within 1 ms)"
         )
     if not estimates or any(e.time_s < 0 for e in estimates):
         return None
@@ -390,6 +390,36 @@ def _file_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int]
     return out
 
 
+def _content_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _refuse_repeated_inputs(paths: Sequence[Path]) -> None:
+    """The same file twice (same path, another spelling, a link to it) or the same content under two
+    names: merged, its rows would be doubled and its per-image time summed twice."""
+    files: dict[tuple[int, int], Path] = {}
+    contents: dict[tuple[int, str], Path] = {}
+    for path in paths:
+        try:
+            info = path.stat()
+        except OSError:
+            continue  # load_bop19_csv names the missing or unreadable file
+        identity = (info.st_dev, info.st_ino)
+        if identity in files:
+            raise ValueError(f"{path}: given twice (also as {files[identity]}); each input must be merged once")
+        files[identity] = path
+        if path.is_file():
+            content = (info.st_size, _content_sha256(path))
+            if content in contents:
+                raise ValueError(f"{path}: same content as {contents[content]}; merging a file with a copy of "
+                                 "itself would double its rows and its per-image time")
+            contents[content] = path
+
+
 def merge_bop19_csvs(
     paths: Sequence[str | os.PathLike[str]], out: str | os.PathLike[str], time_policy: str = "sum"
 ) -> Path:
@@ -399,14 +429,32 @@ def merge_bop19_csvs(
     per-object run processed the image on its own), "max" (the largest), or "keep" (times must
     already agree; raises ValueError otherwise). An image with an unknown time (< 0) in any file gets
     -1 everywhere. Rows with score == -1 (HiPose's failed estimates) are dropped.
+
+    The inputs must be disjoint, since their times are summed: the same file twice (any spelling or
+    link), two files of the same content, or one estimate (ids, score, R, t; the time may differ) in two
+    files is refused with a ValueError naming both, before anything is written. Repeated rows inside
+    one file are kept, as the file has them.
     """
     if time_policy not in ("sum", "max", "keep"):
         raise ValueError(f"merge_bop19_csvs: time_policy must be 'sum', 'max' or 'keep'; got {time_policy!r}")
     if not paths:
         raise ValueError("merge_bop19_csvs: no input files")
+    inputs = [Path(p) for p in paths]
+    _refuse_repeated_inputs(inputs)
     state = _MergeState()
-    for path in paths:
-        estimates = [e for e in load_bop19_csv(path) if e.score != -1]
+    seen: dict[tuple[int, int, int, float, bytes, bytes], tuple[int, str]] = {}
+    for index, path in enumerate(inputs):
+        estimates = []
+        for line_no, est in enumerate(load_bop19_csv(path), start=2):  # load refuses any bad line: row i is line i + 2
+            if est.score == -1:
+                continue
+            row = (est.scene_id, est.im_id, est.obj_id, est.score, est.R.tobytes(), est.t_mm.tobytes())
+            first = seen.setdefault(row, (index, f"{path}:{line_no}"))
+            if first[0] != index:
+                raise ValueError(f"{path}:{line_no}: the same estimate (scene {est.scene_id}, image {est.im_id}, "
+                                 f"object {est.obj_id}) as {first[1]}; the inputs overlap (their times would be "
+                                 "summed twice): merge disjoint files")
+            estimates.append(est)
         state.estimates.extend(estimates)
         for key, time_s in _file_image_times(estimates).items():
             if time_s < 0:

@@ -9,7 +9,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "hipose_bop"
 
 FLOORS = {
-    "atomic": 0, "config_loading": 0,
+    "atomic": 0, "config_loading": 0, "bounded_read": 0,
     "geometry": 1, "dataset_registry": 1, "results": 1, "detections": 1, "cameras": 1,
     "render": 2,
     "data": 3, "encoding": 3,

@@ -12,7 +12,15 @@ arguments and call library functions.
 - a closed stdout (``| head``) exits quietly with 141 (128 + SIGPIPE);
 - SIGINT / SIGTERM raise ``KeyboardInterrupt`` in the main thread, so every ``finally`` runs (temp
   files removed, worker pools torn down) and the command exits 130 / 143 with one line;
-- anything else is a bug: the traceback is printed with a hint to report it, exit 1.
+- anything else is a bug: the traceback is printed with a hint to report it, exit 1;
+- every line it prints (errors, warnings, argparse's errors, traceback lines) goes through
+  :func:`bound_message`: a value longer than ``MESSAGE_VALUE_CHARS`` (80) characters is cut, keeping
+  its start and saying how much was cut, so that a 200 MB field cannot flood the terminal, while the
+  file and key at the start of the message stay whole;
+- a closed stdout or stderr (``>&-``, ``2>&-``; Python then has ``sys.stdout`` None) is no bug: what
+  would be printed there is dropped, the command does its job, and the file descriptor is pointed at
+  /dev/null so that no file the command opens gets number 1 or 2 (a library writing to "stdout" would
+  write into it).
 
 Imports: the modules of this package import only the standard library and ``hipose_bop.cli`` at
 their top; each command imports the library code it runs inside its own function, so that
@@ -26,6 +34,7 @@ import argparse
 import importlib
 import os
 import pickle
+import re
 import signal
 import sys
 import threading
@@ -34,7 +43,7 @@ import warnings
 import zlib
 from collections.abc import Callable, Sequence
 from types import FrameType
-from typing import Any
+from typing import IO, Any, NoReturn
 
 # Order = order in `--help`. A module missing here simply contributes nothing.
 _COMMAND_MODULES = (
@@ -53,6 +62,74 @@ _COMMAND_MODULES = (
 )
 
 
+MESSAGE_VALUE_CHARS = 80  # an echoed value longer than this is cut in every printed message
+MESSAGE_LINE_CHARS = 1000  # no printed message line is longer than this
+_PATH_CHARS = 4096  # PATH_MAX: a run this short holding a path separator is a file name, never cut
+# A quoted value ('...' or "...", opening after a space or ( [ { = : , and closing before a space,
+# punctuation or the end: not an apostrophe inside a word) or a run without spaces.
+_LONG_VALUE = re.compile(r"""(?<![^\s(\[{=:,])(?:'([^'\n]*)'|"([^"\n]*)")(?=$|[\s,;:.)\]}])|\S{"""
+                         + str(MESSAGE_VALUE_CHARS + 1) + ",}")
+_INT_LIMIT = re.compile(r"Exceeds the limit \((\d+) digits\) for integer string conversion(?:: value has (\d+) digits)?"
+                        r"(?:; use sys\.set_int_max_str_digits\(\) to increase the limit)?")
+
+
+_SCAN_CHARS = 1 << 20  # of a longer message only the first and the last this many characters are scanned
+_SKIPPED = "\ue000"  # stands for the unscanned middle of a huge message while it is scanned
+
+
+def _cut(value: str, length: int) -> str:
+    """The start of a value of ``length`` characters and how many were cut."""
+    return f"{value[:MESSAGE_VALUE_CHARS].replace(_SKIPPED, '')}\u2026 ({length - MESSAGE_VALUE_CHARS} characters cut)"
+
+
+def _value_cutter(skipped: int) -> Callable[[re.Match[str]], str]:
+    def cut_value(match: re.Match[str]) -> str:
+        whole = match.group(0)
+        quoted = match.group(1) if match.group(1) is not None else match.group(2)
+        value = whole if quoted is None else quoted
+        length = len(value) + (skipped - 1 if _SKIPPED in value else 0)
+        if length <= MESSAGE_VALUE_CHARS or (length <= _PATH_CHARS and os.sep in value):
+            return whole
+        return _cut(value, length) if quoted is None else f"{whole[0]}{_cut(value, length)}{whole[0]}"
+
+    return cut_value
+
+
+def _int_limit(match: re.Match[str]) -> str:
+    limit, digits = match.group(1), match.group(2)
+    if digits is None:  # int -> str
+        return f"an integer of more than {limit} digits, over Python's limit for integers written as text"
+    return (f"an integer of {digits} digits, over Python's limit of {limit} digits for integers read from text "
+            "(expected ids, counts and sizes of ordinary length)")
+
+
+def bound_message(text: str) -> str:
+    """``text`` as one bounded line: line breaks joined, every quoted value or space-free run longer
+    than ``MESSAGE_VALUE_CHARS`` cut to its start plus ``… (N characters cut)`` (a run that holds a
+    path separator and fits PATH_MAX is a file name and stays), and the whole line cut in the middle
+    to ``MESSAGE_LINE_CHARS``. Python's int-string limit message is said plainly. For every line a
+    command prints about a problem (the boundary applies it to errors and warnings)."""
+    skipped = 0
+    if len(text) > 2 * _SCAN_CHARS:  # a 200 MB message: scan its ends only, in linear time either way
+        skipped = len(text) - 2 * _SCAN_CHARS
+        text = f"{text[:_SCAN_CHARS]}{_SKIPPED}{text[-_SCAN_CHARS:]}"
+    line = " ".join(part.strip() for part in text.splitlines() if part.strip())
+    line = _INT_LIMIT.sub(_int_limit, _LONG_VALUE.sub(_value_cutter(skipped), line))
+    line = line.replace(_SKIPPED, f" \u2026 ({skipped} characters cut) \u2026 ")
+    if len(line) > MESSAGE_LINE_CHARS:
+        tail = 100
+        head = MESSAGE_LINE_CHARS - tail - 60
+        line = f"{line[:head]} \u2026 ({len(line) - head - tail} characters cut) \u2026 {line[-tail:]}"
+    return line
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """argparse, with its error line bounded like every other message (it echoes the bad value)."""
+
+    def error(self, message: str) -> NoReturn:
+        super().error(bound_message(message))
+
+
 def print_json(content: object, indent: int = 1) -> None:
     """Print ``content`` to stdout as strict JSON (non-finite numbers as null), like every JSON file we write."""
     # Lazy: hipose_bop.data pulls numpy and the dataset layer, which `--help` does not need.
@@ -68,7 +145,7 @@ def _setup_environment() -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _ArgumentParser(
         prog="hipose-bop",
         description="HiPose on the BOP benchmark: data, encoding, solvers, network, BOP metrics, tables.",
     )
@@ -101,6 +178,71 @@ def _one_line(error: BaseException) -> str:
         return f"{error.filename}: {error.strerror}"
     text = str(error).strip() or type(error).__name__
     return " ".join(part.strip() for part in text.splitlines() if part.strip())
+
+
+def _say(line: str, bound: bool = True) -> None:
+    """Print one line to stderr, bounded (:func:`bound_message`); a closed stderr takes nothing and
+    is no error."""
+    stream = sys.stderr
+    if stream is None:  # print(file=None) would write to stdout
+        return
+    try:
+        print(bound_message(line) if bound else line, file=stream)
+    except (OSError, ValueError):
+        pass
+
+
+def _print_traceback(error: BaseException) -> None:
+    """The traceback as Python prints it, but a line over ``MESSAGE_LINE_CHARS`` (the exception's
+    message holding a huge value) bounded like the other messages."""
+    for chunk in traceback.format_exception(error):
+        for line in chunk.rstrip("\n").split("\n"):
+            if len(line) > MESSAGE_LINE_CHARS:
+                line = line[: len(line) - len(line.lstrip())] + bound_message(line)
+            _say(line, bound=False)
+
+
+def _closed(stream: IO[str] | None) -> bool:
+    return stream is None or bool(getattr(stream, "closed", False))
+
+
+def _reserve_standard_fds() -> None:
+    """Point a closed fd 0, 1 or 2 (``>&-``) at /dev/null: otherwise the next file the command opens
+    gets that number, and whatever writes to "stdout" (a C library, a child process) writes into it."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            try:
+                new = os.open(os.devnull, os.O_RDWR)
+            except OSError:
+                return
+            if new != fd:
+                os.dup2(new, fd)
+                os.close(new)
+            else:
+                os.set_inheritable(fd, True)
+
+
+class _MissingStreams:
+    """sys.stdout / sys.stderr that are None (the fd was closed when Python started) replaced, while
+    the command runs, by /dev/null streams: prints are dropped instead of failing (progress bars
+    write to sys.stderr without checking it)."""
+
+    def __init__(self) -> None:
+        self.opened: dict[str, IO[str]] = {}
+
+    def install(self) -> None:
+        for name in ("stdout", "stderr"):
+            if getattr(sys, name) is None:
+                self.opened[name] = open(os.devnull, "w", encoding="utf-8")  # noqa: SIM115  # closed in restore
+                setattr(sys, name, self.opened[name])
+
+    def restore(self) -> None:
+        for name, stream in self.opened.items():
+            if getattr(sys, name) is stream:
+                setattr(sys, name, None)
+            stream.close()
 
 
 def _ignore_unraisable(unraisable: object) -> None:
@@ -150,6 +292,16 @@ def _silence_stdout() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     _setup_environment()
+    _reserve_standard_fds()
+    streams = _MissingStreams()
+    streams.install()
+    try:
+        return _main(argv)
+    finally:
+        streams.restore()
+
+
+def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     prefix = f"hipose-bop {args.command}"
@@ -160,26 +312,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     def show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
                      file: object = None, line: str | None = None) -> None:
         # One line per warning, like the errors: no source line, no module path.
-        print(f"{prefix}: warning: {message}", file=sys.stderr)
+        _say(f"{prefix}: warning: {message}")
 
     warnings.showwarning = show_warning
     try:
         result = args.func(args)
-        sys.stdout.flush()
+        if not _closed(sys.stdout):
+            sys.stdout.flush()
     except BrokenPipeError:
         _silence_stdout()
         return 141
     except KeyboardInterrupt:
         name = signal.Signals(signals.signum).name
-        print(f"{prefix}: interrupted by {name}; finished outputs are kept, unfinished ones were not written",
-              file=sys.stderr)
+        _say(f"{prefix}: interrupted by {name}; finished outputs are kept, unfinished ones were not written")
         return 128 + int(signals.signum)
     except Exception as error:
+        if isinstance(error, ValueError) and _closed(sys.stdout) and "closed file" in str(error):
+            return 141  # stdout closed under the command (main() called with a closed sys.stdout): as | head
         if _is_user_error(error):
-            print(f"{prefix}: error: {_one_line(error)}", file=sys.stderr)
+            _say(f"{prefix}: error: {_one_line(error)}")
             return 2
-        traceback.print_exc()
-        print(f"{prefix}: internal error: {_REPORT_HINT}", file=sys.stderr)
+        _print_traceback(error)
+        _say(f"{prefix}: internal error: {_REPORT_HINT}")
         return 1
     finally:
         signals.restore()

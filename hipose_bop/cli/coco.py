@@ -17,7 +17,7 @@ def _gt_coco(args: argparse.Namespace) -> int:
     options = GtCocoOptions(targets_filename=args.targets, use_all_gt=args.all_gt, bbox_type=args.bbox_type)
     paths = write_gt_coco(args.datasets_root, args.dataset, args.split, options)
     for path in paths:
-        print(f"wrote {path}")
+        print(f"wrote {path} (and its record of inputs, {path.name}.inputs)")
     return 0
 
 
@@ -65,12 +65,14 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bbox-type", choices=("amodal", "modal"), default="amodal",
                    help="GT boxes of the full (amodal) or the visible (modal) mask")
     p.add_argument("--gt", choices=("auto", "file", "compute"), default="auto",
-                   help="scene_gt_coco.json: read it (file), build it from the masks (compute), or read "
-                        "where present (auto)")
+                   help="scene_gt_coco.json: read it as the toolkit does, refused when its record of inputs says "
+                        "it is out of date (file); build it from the masks (compute); or read it where gt-coco "
+                        "wrote it and it is current, else build it (auto)")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("gt-coco", help="write scene_gt_coco.json per scene (BOP toolkit calc_gt_coco.py)")
+    p = subparsers.add_parser("gt-coco", help="write scene_gt_coco.json per scene (BOP toolkit calc_gt_coco.py), "
+                              "with a record of the inputs it was derived from")
     add_datasets_root(p)
     p.add_argument("--dataset", required=True, help="dataset name (folder under the root)")
     p.add_argument("--split", default="test")

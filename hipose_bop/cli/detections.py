@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from hipose_bop.cli import print_json
+from hipose_bop.cli.options import finite_float
 
 if TYPE_CHECKING:
     from hipose_bop.detections import DetectionSummary
@@ -39,18 +40,20 @@ def summary_to_text(summary: DetectionSummary) -> str:
 
 def _run(args: argparse.Namespace) -> int:
     # Lazy, as every command: hipose_bop.detections pulls numpy and pycocotools, which `--help` does not need.
+    from hipose_bop.bounded_read import read_input_bytes
     from hipose_bop.detections import filter_detections, load_detections, summarize_detections
 
-    dets = load_detections(args.file, format=args.format)
+    # The file as it is: boxes under 1 px are counted in a warning and kept (run and predict drop them).
+    dets = load_detections(args.file, format=args.format, empty_boxes="keep")
     targets = None
     if args.targets:
         path = Path(args.targets)
         if not path.is_file():
             raise FileNotFoundError(f"targets file not found: {path}")
-        try:
-            targets = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise ValueError(f"{path}: not valid JSON: {error}") from error
+        try:  # untrusted too: read under the input size cap
+            targets = json.loads(read_input_bytes(path, what="targets file").decode("utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as error:
+            raise ValueError(f"{path}: not valid JSON: {error}") from None
     dets = filter_detections(dets, min_score=args.min_score, top_k=args.top_k, targets=targets)
     summary = summarize_detections(dets)
     if args.json:
@@ -69,7 +72,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("file", help="detection file (.json or .json.gz)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--format", default="auto", help="auto (default), dict or coco")
-    parser.add_argument("--min-score", type=float, default=None, help="summarise only detections >= this score")
+    parser.add_argument("--min-score", type=finite_float, default=None,
+                        help="summarise only detections >= this score (a finite number)")
     parser.add_argument("--top-k", type=int, default=None, help="keep the k best detections per object and image")
     parser.add_argument("--targets", default=None, help="keep only the targets of a test_targets_bop19.json")
     parser.set_defaults(func=_run)

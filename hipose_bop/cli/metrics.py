@@ -109,7 +109,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="bop19: 6D localization (scores_bop19.json); bop24: 6D detection (scores_bop24.json)")
     add_datasets_root(p)
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
-    p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
+    p.add_argument("--split", default=None,
+                   help="split folder (default: from the file name / dataset; a BOP file name's split, or one of "
+                        "its split types, only)")
     p.add_argument("--out", default=None, help="output folder (default: the CSV path without .csv)")
     p.add_argument("--workers", type=int, default=None,
                    help="processes (default: automatic, none spawned for small submissions, else up to all cores)")
@@ -134,7 +136,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_datasets_root(p)
     p.add_argument("--dataset", required=True, help="dataset name (folder under the root)")
     p.add_argument("--split", default=None, help="split folder (default: the dataset's test split)")
-    p.add_argument("--min-visib-fract", type=float, default=0.1, help="GT visible fraction of a target")
+    p.add_argument("--min-visib-fract", type=float, default=0.1,
+                   help="GT visible fraction of a target, in [0, 1] (default 0.1)")
     p.add_argument("--out", default=None, help="output file (default: DATASET/test_targets_TASK.json)")
     p.set_defaults(func=_targets)
 
@@ -145,7 +148,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="report R that are not rotations as warnings instead of errors")
     p.set_defaults(func=_check)
 
-    p = subparsers.add_parser("merge-results", help="merge per-object BOP19 CSVs into one submission")
+    p = subparsers.add_parser("merge-results", help="merge per-object BOP19 CSVs into one submission (the inputs must "
+                              "be disjoint: a file given twice, a copy of one, or an estimate in two is refused)")
     p.add_argument("inputs", nargs="+")
     p.add_argument("-o", "--output", required=True)
     p.add_argument("--time-policy", choices=("sum", "max", "keep"), default="sum",

@@ -3,11 +3,15 @@
 ``--datasets-root`` is the BOP datasets root: the folder that holds ``<dataset>/`` folders (the BOP
 toolkit's ``config.datasets_path``). Every command takes it under this one name; where it is required,
 it defaults to the environment variable ``BOP_PATH`` when that is set, as in the BOP toolkit.
+
+:func:`finite_float` is the ``type=`` of every float option that must be a finite number (``--min-score``):
+``float`` alone accepts ``nan`` and ``inf``, and a NaN threshold would drop every detection without a word.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -52,3 +56,15 @@ def add_datasets_root(parser: argparse.ArgumentParser, *, required: bool = True,
                        help=shown_help)
     group.add_argument(DEPRECATED_DATASETS_ROOT_FLAG, dest="datasets_root", type=Path, default=argparse.SUPPRESS,
                        help=argparse.SUPPRESS, action=_DeprecatedSpelling, replacement="--datasets-root")
+
+
+def finite_float(text: str) -> float:
+    """argparse ``type=`` for a float option that must be a finite number: ``nan``, ``inf`` and ``-inf``
+    (which ``float`` accepts) are refused when the command line is parsed, naming the option."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value

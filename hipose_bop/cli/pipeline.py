@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hipose_bop.cli.options import add_datasets_root
+from hipose_bop.cli.options import add_datasets_root, finite_float
 
 # Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
@@ -24,13 +24,21 @@ def _run_config(args: argparse.Namespace, evaluate: bool):
     )
 
 
+def _print_checkpoints(metadata: dict) -> None:
+    """One line per checkpoint file: which bytes ran (SHA-256) and whether a model card vouched for them."""
+    verification = metadata.get("checkpoint_verification", {})
+    for path, sha256 in metadata.get("checkpoints", {}).items():
+        print(f"checkpoint {path}: sha256 {sha256} ({verification.get(path, 'not verified')})")
+
+
 def _predict(args: argparse.Namespace) -> int:
-    from hipose_bop.pipeline import predict
+    from hipose_bop.pipeline.run import predict_with_metadata
     from hipose_bop.pipeline.shard import shard_from_env
 
     config = _run_config(args, evaluate=False)
-    _, _, images = predict(config)
+    _, _, images, metadata = predict_with_metadata(config)
     if shard_from_env().is_main:
+        _print_checkpoints(metadata)
         n = sum(len(i.predictions) for i in images)
         print(f"{n} predictions for {len(images)} images written under {Path(config.out_dir) / 'predictions'}")
     return 0
@@ -38,8 +46,11 @@ def _predict(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from hipose_bop.pipeline import run
+    from hipose_bop.pipeline.shard import shard_from_env
 
     summary = run(_run_config(args, evaluate=not args.no_eval))
+    if shard_from_env().is_main:
+        _print_checkpoints(summary.metadata)
     if summary.metadata.get("detections", {}).get("kind") == "oracle":
         print("note: GT-oracle boxes (--detections gt): numbers are not comparable with the paper")
     for variant, path in summary.csv_paths.items():
@@ -84,7 +95,8 @@ def _add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out-dir", type=Path, required=True)
     p.add_argument("--solvers", nargs="+", default=["hipose"], help="solver variants or presets (table1, icp, ...)")
     p.add_argument("--method", default="hiposebop", help="method name in the CSV file names")
-    p.add_argument("--min-score", type=float, default=0.5, help="detection score threshold (<0: none)")
+    p.add_argument("--min-score", type=finite_float, default=0.5,
+                   help="detection score threshold, a finite number (<0: none)")
     p.add_argument("--top-k", type=int, default=None, help="keep the k best detections per object and image")
     p.add_argument("--image-set", default="bop19",
                    help="bop19 (test_targets_bop19.json), test_all (every test image), keyframe "

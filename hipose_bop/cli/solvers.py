@@ -92,12 +92,11 @@ def _solver_study(args: argparse.Namespace) -> int:
     from hipose_bop.solvers.simulate import config_to_dict
 
     dataset = BopDataset(args.datasets_root, args.dataset)
-    predictions = study.attach_gt(study.load_prediction_dir(args.predictions), dataset, args.split)
+    if args.max_instances is not None and args.max_instances < 1:
+        raise ValueError(f"solver-study --max-instances: must be at least 1; got {args.max_instances}")
+    predictions = study.load_study_predictions(args.predictions, dataset, args.split)
     if args.max_instances is not None:
         predictions = predictions[: args.max_instances]
-    if not predictions:
-        raise ValueError(f"{args.predictions}: no prediction matches a GT instance of {dataset.path} "
-                         f"split {args.split}")
     solver_objects, sim_objects = objects_from_dataset(dataset, sorted({p.obj_id for p in predictions}),
                                                        args.encode_missing, args.seed)
     network = study.run_solver_study(predictions, solver_objects, args.variants, n_boot=args.n_boot, seed=args.seed)
@@ -109,7 +108,7 @@ def _solver_study(args: argparse.Namespace) -> int:
     extra = {}
     if args.fit_predictions is not None:
         fit_split = args.fit_split or args.split
-        fit_set = study.attach_gt(study.load_prediction_dir(args.fit_predictions), dataset, fit_split)
+        fit_set = study.load_study_predictions(args.fit_predictions, dataset, fit_split)
         _, fit_objects = objects_from_dataset(dataset, sorted({p.obj_id for p in fit_set}), args.encode_missing,
                                               args.seed)
         stats = error_stats.measure_error_statistics(fit_set, fit_objects)

@@ -10,11 +10,21 @@ from hipose_bop.cli.options import add_datasets_root
 # Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
 
 
+def _obj_ids(text: str) -> tuple[int, ...]:
+    """``--obj-id 1,5,8``: object ids (non-negative integers), refused by argparse with the option named."""
+    try:
+        ids = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        ids = ()
+    if not ids or any(i < 0 for i in ids):
+        raise argparse.ArgumentTypeError(f"expected comma-separated object ids such as 1,5,8; got {text!r}")
+    return ids
+
+
 def _visualize(args: argparse.Namespace) -> int:
     from hipose_bop.visualize import VisualizeConfig, visualize_results
 
-    obj_ids = tuple(int(v) for v in args.obj_id.split(",")) if args.obj_id else None
-    config = VisualizeConfig(obj_ids=obj_ids, worst=args.worst, max_images=args.max_images,
+    config = VisualizeConfig(obj_ids=args.obj_id, worst=args.worst, max_images=args.max_images,
                              depth_range_mm=args.depth_range_mm)
     path, rows = visualize_results(args.results, args.datasets_root, Path(args.out), dataset=args.dataset,
                                    split=args.split, config=config, n_workers=args.workers,
@@ -34,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output folder (index.html, images/, errors/)")
     p.add_argument("--dataset", default=None, help="dataset name (default: from the file name)")
     p.add_argument("--split", default=None, help="split folder (default: from the file name / dataset)")
-    p.add_argument("--obj-id", default=None, help="comma-separated object ids to draw (default: all)")
+    p.add_argument("--obj-id", type=_obj_ids, default=None, help="comma-separated object ids to draw (default: all)")
     p.add_argument("--worst", type=int, default=None, help="only the N images with the largest error")
     p.add_argument("--max-images", type=int, default=None, help="at most N images")
     p.add_argument("--depth-range-mm", type=float, default=50.0, help="heat-map range (+-mm)")

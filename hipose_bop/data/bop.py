@@ -10,6 +10,7 @@ Malformed input raises :class:`BopFormatError` naming the file, the key and the 
 from __future__ import annotations
 
 import functools
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,12 +29,20 @@ from hipose_bop.data.params import (
     check_positive_number,
     get_dataset_params,
 )
-from hipose_bop.data.stores import ImageRef, ScenewiseStore, SplitStore, open_split_store, read_ref_bytes
+from hipose_bop.data.stores import (
+    ImageRef,
+    ScenewiseStore,
+    SplitStore,
+    image_ref_size,
+    open_split_store,
+    read_ref_bytes,
+)
 from hipose_bop.dataset_registry import DatasetEntry, dataset_entry, parse_split_folder
 
 __all__ = [
     "BopDataset",
     "Camera",
+    "ImageSizeError",
     "ContinuousSymmetry",
     "GtInfo",
     "GtInstance",
@@ -46,14 +55,24 @@ __all__ = [
 ]
 
 
+class ImageSizeError(BopFormatError):
+    """An image, depth image or mask that is not of the camera's size; ``shape`` is the array's (H, W[, C])."""
+
+    def __init__(self, message: str, shape: tuple[int, ...]) -> None:
+        super().__init__(message)
+        self.shape = shape
+
+
 @dataclass(frozen=True)
 class Camera:
-    """Intrinsics of one image: K (3, 3), depth_scale (raw depth × scale = mm), image size; ``model``
-    is the image's non-pinhole camera model (HOT3D fisheye, :mod:`hipose_bop.cameras`), None for a
-    pinhole camera (K is then exact; with a model, K is its pinhole part, for crops and pictures only)."""
+    """Intrinsics of one image: K (3, 3), depth_scale (raw depth × scale = mm; None when the record has
+    none, which BOP allows only where no depth is read: :meth:`BopDataset.depth_mm` then refuses), image
+    size; ``model`` is the image's non-pinhole camera model (HOT3D fisheye, :mod:`hipose_bop.cameras`),
+    None for a pinhole camera (K is then exact; with a model, K is its pinhole part, for crops and
+    pictures only)."""
 
     K: NDArray[np.float64]
-    depth_scale: float
+    depth_scale: float | None
     width: int
     height: int
     model: Any = None
@@ -171,6 +190,26 @@ def _require(path: Path | str, record: Any, key: str, where: str) -> Any:
     if not isinstance(record, dict) or key not in record:
         raise BopFormatError(f"{path}: {where} is missing key '{key}'")
     return record[key]
+
+
+def _count(path: Path | str, key: str, value: Any) -> int:
+    """A pixel count of scene_gt_info.json: a non-negative integer (an integral float is accepted)."""
+    integral = (isinstance(value, int) and not isinstance(value, bool)) or (
+        isinstance(value, float) and math.isfinite(value) and value.is_integer())
+    if not integral or value < 0:
+        raise BopFormatError(f"{path}: key '{key}' must be a non-negative integer; got {value!r}")
+    return int(value)
+
+
+def _fraction(path: Path | str, key: str, value: Any) -> float:
+    """visib_fract of scene_gt_info.json: a finite number."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise BopFormatError(f"{path}: key '{key}' must be a finite number; got {value!r}")
+    return float(value)
+
+
+# The scene files keyed by image id (with any sensor / stream suffix): their keys must all be image ids.
+_IMAGE_KEYED = ("scene_camera", "scene_gt", "scene_gt_info")
 
 
 def parse_model_info(path: Path, obj_id: int, record: dict[str, Any]) -> ModelInfo:
@@ -324,6 +363,7 @@ class BopDataset:
         self.params: DatasetParams = get_dataset_params(name, self.path)
         self.entry: DatasetEntry = self.params.entry
         self._stores: dict[str, SplitStore] = {}
+        self._sizes_checked: set[tuple[str, int]] = set()  # (split, scene) whose images were seen to fit
 
     def __repr__(self) -> str:
         return f"BopDataset(root={str(self.root)!r}, name={self.name!r})"
@@ -374,7 +414,8 @@ class BopDataset:
         K = check_cam_K(np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]]), path, "fx, fy, cx, cy")
         width = check_positive_int(rec["width"], path, "width")
         height = check_positive_int(rec["height"], path, "height")
-        depth_scale = check_depth_scale(rec.get("depth_scale", 1.0), path)
+        # Optional in camera.json (bop_toolkit inout.load_cam_params); the images' own is in scene_camera.json.
+        depth_scale = check_depth_scale(rec["depth_scale"], path) if "depth_scale" in rec else None
         return Camera(K=K, depth_scale=depth_scale, width=width, height=height)
 
     # ---------------------------------------------------------------- splits and scenes
@@ -463,12 +504,72 @@ class BopDataset:
         return self.entry.has_depth(name, split_type, scene_id)
 
     def image_size(self, split: str, scene_id: int) -> tuple[int, int]:
-        """(W, H) of the evaluation images of a scene (the registry's; a generic dataset's camera.json)."""
+        """(W, H) of the evaluation images of a scene (the registry's; a generic dataset's camera.json).
+
+        The first call for a scene also checks that the scene's images are of that size (the headers of
+        the first image's colour/gray and depth files), once per scene and BopDataset: the evaluation
+        normalises MSPD by this width and renders at this size even where it reads no image (BOP24), so a
+        ``camera.json`` or registry size that the images contradict is refused, naming the image."""
+        size = self._eval_size(split, scene_id)
+        if (split, scene_id) not in self._sizes_checked:
+            self._check_scene_image_size(split, scene_id, size)
+            self._sizes_checked.add((split, scene_id))
+        return size
+
+    def _eval_size(self, split: str, scene_id: int) -> tuple[int, int]:
+        """(W, H) of a scene's evaluation images, from the registry or camera.json (no image is read)."""
         name, split_type = parse_split_folder(split)
         try:
-            return self.entry.eval_im_size(name, split_type, scene_id)
+            width, height = self.entry.eval_im_size(name, split_type, scene_id)
         except KeyError as error:
             raise BopFormatError(f"{self.split_path(split)}: {error.args[0]}") from None
+        return int(width), int(height)
+
+    @property
+    def image_size_known(self) -> bool:
+        """False only for a dataset outside the registry without a ``camera.json`` (640x480 is guessed):
+        then image sizes are not checked."""
+        return not any(g.startswith("image size") for g in self.entry.guessed)
+
+    def _size_source(self, split: str) -> str:
+        if dataset_entry(self.name) is None:
+            return f"width and height of {self.path / 'camera.json'}"
+        return f"the dataset registry's size of {self.name} {split}, as bop_toolkit's dataset_params"
+
+    def _size_error(self, where: str, what: str, shape: tuple[int, ...], expected: tuple[int, int],
+                    split: str) -> ImageSizeError:
+        """``what`` of ``shape`` (H, W[, C]) is not of the ``expected`` (W, H)."""
+        return ImageSizeError(f"{where}: {what} is {shape[1]}x{shape[0]}; expected the camera's {expected[0]}x"
+                              f"{expected[1]} ({self._size_source(split)})", tuple(int(n) for n in shape))
+
+    def _check_size(self, where: str, what: str, shape: tuple[int, ...], split: str, scene_id: int) -> None:
+        """Refuse an image (H, W[, C]) that is not of the scene's image size, when that size is known."""
+        if not self.image_size_known:
+            return
+        width, height = self._eval_size(split, scene_id)
+        if tuple(shape[:2]) != (height, width):
+            raise self._size_error(where, what, shape, (width, height), split)
+
+    def _check_scene_image_size(self, split: str, scene_id: int, size: tuple[int, int]) -> None:
+        """The cross-file check of :meth:`image_size`: the first image of the scene (its colour or gray
+        image and its depth) has the size the registry or camera.json gives. Files that are missing or do
+        not decode are left to whoever reads them."""
+        if not self.image_size_known:
+            return
+        try:
+            im_ids = self.image_ids(split, scene_id)
+        except BopFormatError:
+            return  # the scene_camera problem is reported by whoever reads the cameras
+        if not im_ids:
+            return
+        for find in (self.rgb_ref, self.depth_ref):
+            try:
+                ref = find(split, scene_id, im_ids[0])
+            except BopFormatError:
+                continue
+            got = image_ref_size(ref)
+            if got is not None and got != size:
+                raise self._size_error(ref.where, "image", (got[1], got[0]), size, split)
 
     def scene_source(self, split: str, scene_id: int, stem: str) -> str:
         """What messages name for a scene's annotation file (a path, or ``shard.tar:KEY.gt.json``)."""
@@ -481,6 +582,11 @@ class BopDataset:
         data = self.store(split).scene_json(scene_id, stem + self.annotation_suffix(split, scene_id))
         if not isinstance(data, dict):
             raise BopFormatError(f"{self.scene_source(split, scene_id, stem)}: expected an object keyed by image id")
+        if stem in _IMAGE_KEYED:
+            bad = next((k for k in data if not isinstance(k, int)), None)
+            if bad is not None:
+                raise BopFormatError(f"{self.scene_source(split, scene_id, stem)}: key {bad!r} is not an image id "
+                                     '(expected an object keyed by image id: {"0": ..., "1": ...})')
         return data
 
     def digest_scene(self, h: Any, split: str, scene_id: int, stems: tuple[str, ...]) -> None:
@@ -517,7 +623,7 @@ class BopDataset:
     def camera(self, split: str, scene_id: int, im_id: int) -> Camera:
         path = self.scene_source(split, scene_id, "scene_camera")
         rec = self._image_record(split, scene_id, im_id, "scene_camera")
-        width, height = self.image_size(split, scene_id)
+        width, height = self._eval_size(split, scene_id)
         model = None
         if isinstance(rec, dict) and "cam_model" in rec:
             from hipose_bop.cameras import CameraModelError, camera_model_from_bop
@@ -529,10 +635,16 @@ class BopDataset:
             # A fisheye's K is its pinhole part (crops, pictures); its projection is model.project.
             K = model.K if model.K is not None else np.array(
                 [[model.fx, 0.0, model.cx], [0.0, model.fy, model.cy], [0.0, 0.0, 1.0]])
+            if self.image_size_known and (model.width, model.height) != (width, height):
+                raise self._size_error(f"{path}: key '{im_id}/cam_model/image_width, image_height'", "the camera",
+                                       (int(model.height or 0), int(model.width or 0)), (width, height), split)
         else:
             K = _numbers(path, f"{im_id}/cam_K", _require(path, rec, "cam_K", f"image {im_id}"), 9).reshape(3, 3)
             K = check_cam_K(K, path, f"{im_id}/cam_K")
-        depth_scale = check_depth_scale(rec.get("depth_scale", 1.0), path, f"{im_id}/depth_scale")
+        # BOP requires depth_scale for images with depth; the toolkit reads it only where it loads depth
+        # (VSD, GT info), so a record without one (HOT3D's) is fine until then (depth_mm refuses).
+        depth_scale = (check_depth_scale(rec["depth_scale"], path, f"{im_id}/depth_scale")
+                       if "depth_scale" in rec else None)
         return Camera(K=K, depth_scale=depth_scale, width=width, height=height,
                       model=None if model is None or model.is_pinhole else model)
 
@@ -556,19 +668,22 @@ class BopDataset:
     def gt_info(self, split: str, scene_id: int, im_id: int) -> list[GtInfo]:
         path = self.scene_source(split, scene_id, "scene_gt_info")
         records = self._image_record(split, scene_id, im_id, "scene_gt_info")
+        if not isinstance(records, list):
+            raise BopFormatError(f"{path}: image {im_id} must map to a list of GT-info records")
         out = []
         for idx, rec in enumerate(records):
             where = f"image {im_id} instance {idx}"
             fields = {k: _require(path, rec, k, where) for k in (
                 "bbox_obj", "bbox_visib", "px_count_all", "px_count_valid", "px_count_visib", "visib_fract")}
+            key = f"{im_id}/{idx}"
             out.append(
                 GtInfo(
-                    bbox_obj=_box(path, f"{im_id}/{idx}/bbox_obj", fields["bbox_obj"]),
-                    bbox_visib=_box(path, f"{im_id}/{idx}/bbox_visib", fields["bbox_visib"]),
-                    px_count_all=int(fields["px_count_all"]),
-                    px_count_valid=int(fields["px_count_valid"]),
-                    px_count_visib=int(fields["px_count_visib"]),
-                    visib_fract=float(fields["visib_fract"]),
+                    bbox_obj=_box(path, f"{key}/bbox_obj", fields["bbox_obj"]),
+                    bbox_visib=_box(path, f"{key}/bbox_visib", fields["bbox_visib"]),
+                    px_count_all=_count(path, f"{key}/px_count_all", fields["px_count_all"]),
+                    px_count_valid=_count(path, f"{key}/px_count_valid", fields["px_count_valid"]),
+                    px_count_visib=_count(path, f"{key}/px_count_visib", fields["px_count_visib"]),
+                    visib_fract=_fraction(path, f"{key}/visib_fract", fields["visib_fract"]),
                 )
             )
         return out
@@ -598,7 +713,8 @@ class BopDataset:
                                 self._exts(split, scene_id, modality, (".png", ".jpg", ".jpeg", ".tif")))
 
     def rgb(self, split: str, scene_id: int, im_id: int) -> NDArray[np.uint8]:
-        """RGB image (H, W, 3) uint8 (gray datasets give 3 equal channels)."""
+        """RGB image (H, W, 3) uint8 (gray datasets give 3 equal channels). An image that is not 8-bit, or
+        (when the image size is known) not of the camera's size, is refused naming the file."""
         try:
             ref = self.rgb_ref(split, scene_id, im_id)
         except BopFormatError:
@@ -607,9 +723,13 @@ class BopDataset:
             ref = self._find_image(split, scene_id, "gray", im_id,
                                    self._exts(split, scene_id, "gray", (".png", ".tif", ".jpg")))
         image = self.store(split).read_image(ref)
+        if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] not in (3, 4)):
+            raise BopFormatError(f"{ref.where}: colour/gray image is {image.dtype} of shape {image.shape}; expected "
+                                 "an 8-bit (uint8) RGB, RGBA or gray image")
+        self._check_size(ref.where, "image", image.shape, split, scene_id)
         if image.ndim == 2:
             image = np.repeat(image[..., None], 3, axis=2)
-        return np.ascontiguousarray(image[..., :3]).astype(np.uint8)
+        return np.ascontiguousarray(image[..., :3])
 
     def depth_ref(self, split: str, scene_id: int, im_id: int) -> ImageRef:
         if not self.has_depth(split, scene_id):
@@ -619,16 +739,18 @@ class BopDataset:
         return self._find_image(split, scene_id, folder, im_id, self._exts(split, scene_id, "depth", (".png", ".tif")))
 
     def depth_mm(self, split: str, scene_id: int, im_id: int) -> NDArray[np.float32]:
-        """Depth (H, W) float32 in mm = raw × depth_scale (0 = no measurement). When the image size is
-        known (a registry dataset or a ``camera.json``), a depth image of another size is refused: VSD
-        and the GT masks would compare pixels of different cameras."""
+        """Depth (H, W) float32 in mm = raw × depth_scale (0 = no measurement). Refused, naming the file:
+        a ``scene_camera`` record without ``depth_scale`` (BOP requires it for images with depth), a depth
+        image that is not single-channel uint16 (float32 also for a TIFF), and, when the image size is
+        known (a registry dataset or a ``camera.json``), a depth image of another size: VSD and the GT
+        masks would compare pixels of different cameras."""
         camera = self.camera(split, scene_id, im_id)
+        if camera.depth_scale is None:
+            raise BopFormatError(f"{self.scene_source(split, scene_id, 'scene_camera')}: image {im_id} is missing key "
+                                 "'depth_scale' (BOP requires it for images with depth: raw depth x depth_scale = mm)")
         ref = self.depth_ref(split, scene_id, im_id)
         depth = self.store(split).read_depth(ref, camera.depth_scale)
-        size_known = not any(g.startswith("image size") for g in self.entry.guessed)
-        if size_known and depth.shape != (camera.height, camera.width):
-            raise BopFormatError(f"{ref.where}: depth image is {depth.shape[1]}x{depth.shape[0]}; expected the "
-                                 f"camera's {camera.width}x{camera.height}")
+        self._check_size(ref.where, "depth image", depth.shape, split, scene_id)
         return depth
 
     def rgb_path(self, split: str, scene_id: int, im_id: int) -> Path:
@@ -648,14 +770,27 @@ class BopDataset:
         return self.scene_path(split, scene_id) / folder / f"{im_id:06d}_{gt_idx:06d}.png"
 
     def mask(self, split: str, scene_id: int, im_id: int, gt_idx: int, visible: bool = False) -> NDArray[np.bool_]:
-        return self.store(split).mask(scene_id, im_id, gt_idx, self.mask_folder(split, scene_id, visible))
+        """One GT instance's mask (H, W) bool; when the image size is known, a mask of another size is
+        refused naming the file (COCO GT and the validation would compare pixels of different cameras)."""
+        store = self.store(split)
+        folder = self.mask_folder(split, scene_id, visible)
+        mask = store.mask(scene_id, im_id, gt_idx, folder)
+        self._check_size(store.mask_source(scene_id, im_id, gt_idx, folder), "mask", mask.shape, split, scene_id)
+        return mask
 
     def has_masks(self, split: str, scene_id: int, visible: bool = False) -> bool:
         return self.store(split).has_masks(scene_id, self.mask_folder(split, scene_id, visible))
 
     # ---------------------------------------------------------------- targets
+    def targets_path(self, filename: str) -> Path:
+        """Where a targets file is read from: ``<root>/<name>/`` as the BOP toolkit reads it (its
+        ``base_path`` is set before ``hbs`` is mapped to ``hb/``), when the file is there; else the
+        dataset folder."""
+        own = self.root / self.name / filename
+        return own if own.is_file() else self.path / filename
+
     def targets_bop19(self, filename: str = "test_targets_bop19.json") -> list[Target]:
-        path = self.path / filename
+        path = self.targets_path(filename)
         data = load_json(path)
         if not isinstance(data, list):
             raise BopFormatError(f"{path}: expected a list of {{scene_id, im_id, obj_id, inst_count}}")

@@ -248,7 +248,9 @@ def compute_gt_info_for_split(
     """Compute and write ``scene_gt_info.json`` (and ``mask/``, ``mask_visib/`` PNGs, 0/255) for each
     scene of ``split`` (all scenes when ``scene_ids`` is None). The outputs of a scene are staged and
     swapped in whole after its last image, so a failure or a kill leaves the scene's old files
-    untouched. The canvas is the camera's size; a depth PNG of another size is refused.
+    untouched. The canvas is the camera's size; a depth PNG of another size, one that is not 16-bit and a
+    ``scene_camera`` record without ``depth_scale`` are refused (:meth:`BopDataset.depth_mm`), before
+    anything is written.
     Every GT object needs a model here (BopFormatError names the missing
     file); ``model_kind="auto"`` uses ``models/`` when complete, else ``models_eval/``.
     ``renderer`` (optional) is reused instead of creating one; ``large_canvas`` is passed to

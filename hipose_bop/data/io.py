@@ -15,13 +15,11 @@ as ``null`` by default, or refused with ``nonfinite="error"`` (the message names
 
 from __future__ import annotations
 
-import gzip
 import hashlib
 import json
 import math
 import os
 import tempfile
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.atomic import atomic_write, default_file_mode, write_png_atomic, write_text_atomic
+from hipose_bop.bounded_read import read_input_bytes
 
 __all__ = [
     "BopFormatError",
@@ -43,6 +42,7 @@ __all__ = [
     "dumps_strict",
     "save_json_atomic",
     "load_image",
+    "check_depth_image",
     "load_depth_png",
     "save_depth_png_atomic",
     "save_png_atomic",
@@ -95,25 +95,15 @@ def _check_file(path: Path, what: str) -> Path:
 
 
 def read_bytes(path: str | os.PathLike[str], what: str = "file") -> bytes:
-    """Bytes of a file, gunzipped when it is gzip (``.gz`` name or gzip magic).
+    """Bytes of a file, gunzipped when it is gzip (``.gz`` name or gzip magic), at most
+    ``HIPOSE_BOP_MAX_INPUT_MB`` once decompressed (:mod:`hipose_bop.bounded_read`: a gzip bomb is refused
+    without being inflated into memory).
 
-    Every failure is a BopFormatError naming the file: missing, a folder, unreadable, a truncated
-    gzip stream or a ``.gz`` whose body is not gzip.
+    Every failure is a BopFormatError naming the file: missing, a folder, unreadable, too large, a
+    truncated gzip stream or a ``.gz`` whose body is not gzip.
     """
     path = _check_file(Path(path), what)
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise BopFormatError(f"{path}: cannot read the {what} ({error.strerror or error})") from None
-    is_gzip = raw[:2] == b"\x1f\x8b"
-    if path.suffix == ".gz" and not is_gzip:
-        raise BopFormatError(f"{path}: name ends in .gz but the content is not gzip (expected a gzip stream)")
-    if is_gzip:
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError, zlib.error) as error:
-            raise BopFormatError(f"{path}: truncated or corrupt gzip stream ({error})") from None
-    return raw
+    return read_input_bytes(path, what, error=BopFormatError)
 
 
 def read_text(path: str | os.PathLike[str], what: str = "file") -> str:
@@ -155,6 +145,9 @@ def load_json(path: str | os.PathLike[str], keys_to_int: bool = False) -> Any:
         ) from None
     except RecursionError:
         raise BopFormatError(f"{path}: JSON nested too deeply") from None
+    except ValueError as error:  # Python's integer-length limit (a number of more than 4300 digits)
+        raise BopFormatError(f"{path}: a number with too many digits ({str(error).split(';')[0]}); "
+                             "expected BOP numbers") from None
     return _int_keys(data) if keys_to_int else data
 
 
@@ -230,11 +223,30 @@ def load_image(path: str | os.PathLike[str]) -> NDArray[Any]:
         raise BopFormatError(f"{path}: cannot read image ({reason}); expected a PNG/JPEG/TIFF image") from None
 
 
-def load_depth_png(path: str | os.PathLike[str], depth_scale: float = 1.0) -> NDArray[np.float32]:
-    """Depth in mm as float32 (H, W): raw uint16 × depth_scale computed in float32 as bop_toolkit does."""
-    raw = load_image(path)
+# BOP depth images are "saved as 16-bit unsigned short" (bop_toolkit docs/bop_datasets_format.md); the
+# toolkit's inout.load_depth casts whatever it decodes to float32, so an 8-bit PNG would be scored as depth
+# units 0..255 without a word. A TIFF (ITODD, XYZ-IBD) may also hold float32 depth, which that cast keeps.
+_DEPTH_DTYPES: dict[str, tuple[type[np.generic], ...]] = {".tif": (np.uint16, np.float32),
+                                                          ".tiff": (np.uint16, np.float32)}
+
+
+def check_depth_image(raw: NDArray[Any], where: str | os.PathLike[str], suffix: str) -> None:
+    """Refuse a decoded depth image that breaks the BOP rules: one channel, and uint16 (a ``.tif`` may also
+    be float32); ``suffix`` is the file's (``.png``), ``where`` what the message names."""
     if raw.ndim != 2:
-        raise BopFormatError(f"{path}: depth image must be single-channel; got shape {raw.shape}")
+        raise BopFormatError(f"{where}: depth image must be single-channel; got shape {raw.shape}")
+    allowed = _DEPTH_DTYPES.get(suffix.lower(), (np.uint16,))
+    if raw.dtype.type not in allowed:
+        form = "a 16-bit (uint16) or float32 TIFF" if len(allowed) > 1 else "a 16-bit (uint16) PNG"
+        raise BopFormatError(f"{where}: depth image is {raw.dtype}; expected {form} (BOP depth images are 16-bit "
+                             "unsigned: raw depth x depth_scale = mm)")
+
+
+def load_depth_png(path: str | os.PathLike[str], depth_scale: float = 1.0) -> NDArray[np.float32]:
+    """Depth in mm as float32 (H, W): raw uint16 × depth_scale computed in float32 as bop_toolkit does.
+    A depth image that is not single-channel uint16 (float32 also for a TIFF) is refused naming the file."""
+    raw = load_image(path)
+    check_depth_image(raw, path, Path(path).suffix)
     return raw.astype(np.float32) * np.float32(depth_scale)
 
 

@@ -23,8 +23,12 @@ toolkit's (``bop_toolkit_lib/dataset/bop_scenewise.py``, ``bop_imagewise.py``, `
   evaluation does. Shards the toolkit wrote lack the end-of-archive blocks; they read as well.
 
 Images decode exactly as :func:`hipose_bop.data.io.load_image` decodes a file (imageio, the plugin
-chosen by the name's suffix), so the same bytes give the same array in every layout. Every failure is a
-:class:`~hipose_bop.data.io.BopFormatError` naming the file, or ``shard.tar:member`` for a member.
+chosen by the name's suffix), so the same bytes give the same array in every layout; depth must be
+single-channel uint16 (float32 also in a TIFF), :func:`hipose_bop.data.io.check_depth_image`. Every failure
+is a :class:`~hipose_bop.data.io.BopFormatError` naming the file, or ``shard.tar:member`` for a member
+(:meth:`SplitStore.mask_source` names a mask). The reader checks sizes against the camera's
+(:class:`hipose_bop.data.bop.BopDataset`); :func:`image_ref_size` reads only an image's header for its
+once-per-scene check.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ import imageio.v2 as imageio
 import numpy as np
 from numpy.typing import NDArray
 
-from hipose_bop.data.io import BopFormatError, load_depth_png, load_image, load_json
+from hipose_bop.data.io import BopFormatError, check_depth_image, load_depth_png, load_image, load_json
 
 __all__ = [
     "LAYOUTS",
@@ -54,6 +58,7 @@ __all__ = [
     "WebdatasetStore",
     "detect_layout",
     "image_key",
+    "image_ref_size",
     "mask_to_rle",
     "open_split_store",
     "parse_image_key",
@@ -140,6 +145,10 @@ class SplitStore(Protocol):
 
     def mask(self, scene_id: int, im_id: int, gt_idx: int, folder: str) -> NDArray[np.bool_]: ...
 
+    def mask_source(self, scene_id: int, im_id: int, gt_idx: int, folder: str) -> str:
+        """What messages name for one GT instance's mask (a PNG, or ``KEY.mask_visib.json`` and the key)."""
+        ...
+
     def has_masks(self, scene_id: int, folder: str) -> bool: ...
 
     def digest_scene(self, h: Any, scene_id: int, parts: Iterable[str]) -> None:
@@ -207,9 +216,24 @@ def _read_ref_depth(ref: ImageRef, depth_scale: float) -> NDArray[np.float32]:
     if not ref.in_shard:
         return load_depth_png(ref.path, depth_scale)
     raw = _read_ref_image(ref)
-    if raw.ndim != 2:
-        raise BopFormatError(f"{ref.where}: depth image must be single-channel; got shape {raw.shape}")
+    check_depth_image(raw, ref.where, ref.suffix)
     return raw.astype(np.float32) * np.float32(depth_scale)
+
+
+def image_ref_size(ref: ImageRef) -> tuple[int, int] | None:
+    """(W, H) of an image from its header only (Pillow opens lazily), or None when it cannot be told (the
+    file does not decode: whoever reads the image reports that). For the once-per-scene size check."""
+    import io
+
+    from PIL import Image
+
+    try:
+        source: Any = io.BytesIO(read_ref_bytes(ref)) if ref.in_shard else ref.path
+        with Image.open(source) as image:
+            width, height = image.size
+    except Exception:  # any decoder failure: the size is unknown here
+        return None
+    return int(width), int(height)
 
 
 def _feed(h: Any, name: str, data: bytes | None) -> None:
@@ -367,6 +391,9 @@ class ScenewiseStore:
 
     def mask(self, scene_id: int, im_id: int, gt_idx: int, folder: str) -> NDArray[np.bool_]:
         return _binary_mask(load_image(self.mask_path(scene_id, im_id, gt_idx, folder)))
+
+    def mask_source(self, scene_id: int, im_id: int, gt_idx: int, folder: str) -> str:
+        return str(self.mask_path(scene_id, im_id, gt_idx, folder))
 
     def has_masks(self, scene_id: int, folder: str) -> bool:
         return (self.scene_path(scene_id) / folder).is_dir()
@@ -544,6 +571,12 @@ class _KeyedStore:
             raise BopFormatError(f"{ref.where}: no mask for GT instance {gt_idx} (key '{gt_idx}'); the file has "
                                  f"keys {sorted(masks, key=lambda k: (len(k), k))}")
         return rle_to_mask(masks[str(gt_idx)], ref.where, str(gt_idx))
+
+    def mask_source(self, scene_id: int, im_id: int, gt_idx: int, folder: str) -> str:
+        image = self._scene(scene_id).get(im_id)
+        ref = None if image is None else self._part_ref(image, folder, ".json")
+        where = self._missing(scene_id, im_id, folder, ".json") if ref is None else ref.where
+        return f"{where}: key '{gt_idx}'"
 
     def has_masks(self, scene_id: int, folder: str) -> bool:
         return any(".json" in image.parts.get(folder, {}) for image in self._scene(scene_id).values())

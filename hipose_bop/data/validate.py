@@ -8,8 +8,9 @@ and hold for every dataset, real or generated:
 - splits: every split folder (a folder holding numbered scene folders) has, per scene,
   ``scene_camera.json``, ``scene_gt.json`` and ``scene_gt_info.json`` whose image ids agree and whose
   per-image GT and GT-info lists have the same length; every GT ``obj_id`` has a model;
-- images: every image has an rgb (or gray) and a depth image of the camera's size, and per GT
-  instance a ``mask/`` and a ``mask_visib/`` PNG; the visible mask has ``px_count_visib`` pixels,
+- images: every image has an rgb (or gray, 8-bit) and a depth image (16-bit, with the record's
+  ``depth_scale``) of the camera's size (the registry's, or ``camera.json``'s), and per GT instance a
+  ``mask/`` and a ``mask_visib/`` PNG of that size; the visible mask has ``px_count_visib`` pixels,
   lies inside the full mask, and the full mask (cut by the image border) has at most ``px_count_all``;
 - ``test_targets_bop19.json`` (when present): every target names an image of the test split and an
   object with a model, and asks for no more instances than that image's GT has.
@@ -21,12 +22,15 @@ construction rules) live with the generator: :func:`hipose_bop.synth.validate.va
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 from tqdm import tqdm
 
-from hipose_bop.data.bop import BopDataset, load_mesh_geometry
+from hipose_bop.data.bop import BopDataset, ImageSizeError, load_mesh_geometry
 from hipose_bop.data.io import BopFormatError
 from hipose_bop.data.stores import detect_layout
 
@@ -107,13 +111,18 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
     try:
         cam = ds.camera(split, scene_id, im_id)
         shape = (cam.height, cam.width)
-        rgb = ds.rgb(split, scene_id, im_id)
-        depth = ds.depth_mm(split, scene_id, im_id) if ds.has_depth(split, scene_id) else None
+        # The readers refuse an image of another size than the camera's (ImageSizeError, naming the file);
+        # both images are read so that the line gives both shapes.
+        wrong: list[ImageSizeError] = []
+        rgb_shape = _shape_or_size_error(lambda: ds.rgb(split, scene_id, im_id), wrong)
+        depth_shape = (_shape_or_size_error(lambda: ds.depth_mm(split, scene_id, im_id), wrong)
+                       if ds.has_depth(split, scene_id) else None)
     except (ValueError, OSError) as error:
         return [f"{where}: {error}"]
-    if rgb.shape != shape + (3,) or (depth is not None and depth.shape != shape):
-        problems.append(f"{where}: rgb {rgb.shape} / depth {None if depth is None else depth.shape} do not match "
-                        f"camera {shape}")
+    if wrong or rgb_shape[:2] != shape or (depth_shape is not None and depth_shape != shape):
+        # (without a reader's error: a dataset whose image size is guessed, no camera.json)
+        problems.append(f"{where}: rgb {rgb_shape} / depth {depth_shape} do not match camera {shape}"
+                        + "".join(f": {e}" if i == 0 else f"; {e}" for i, e in enumerate(wrong)))
     if "scene_gt" not in present:
         return problems
     try:
@@ -133,7 +142,7 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
     if len(infos) != len(gts):
         return problems + [f"{where}: {len(gts)} GT instances but {len(infos)} GT-info records"]
     for k, (info, m, mv) in enumerate(zip(infos, masks, masks_visib)):
-        if m.shape != shape or mv.shape != shape:
+        if m.shape != shape or mv.shape != shape:  # a dataset whose image size is guessed (no camera.json)
             problems.append(f"{where} gt {k}: masks {m.shape} / {mv.shape} do not match camera {shape}")
             continue
         if int(mv.sum()) != info.px_count_visib or not np.all(m[mv]):
@@ -141,6 +150,16 @@ def _check_image(ds: BopDataset, split: str, scene_id: int, im_id: int, model_id
         if int(m.sum()) > info.px_count_all:
             problems.append(f"{where} gt {k}: mask has more pixels than px_count_all")
     return problems
+
+
+def _shape_or_size_error(read: Callable[[], NDArray[Any]], wrong: list[ImageSizeError]) -> tuple[int, ...]:
+    """The shape of what ``read`` reads, or, when the reader refuses its size, the shape it refused (the
+    error is added to ``wrong``); every other error propagates."""
+    try:
+        return tuple(read().shape)
+    except ImageSizeError as error:
+        wrong.append(error)
+        return error.shape
 
 
 def _check_scene_files(ds: BopDataset, split: str, scene_id: int) -> tuple[list[str], set[str]]:
@@ -169,7 +188,7 @@ def _check_scene_files(ds: BopDataset, split: str, scene_id: int) -> tuple[list[
 
 
 def _check_targets(ds: BopDataset, gt_counts: dict[tuple[int, int], Counter[int]], model_ids: set[int]) -> list[str]:
-    path = ds.path / "test_targets_bop19.json"
+    path = ds.targets_path("test_targets_bop19.json")
     if not path.is_file():
         return []
     try:

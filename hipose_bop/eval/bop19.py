@@ -59,7 +59,9 @@ __all__ = [
     "write_scores",
 ]
 
-ENGINE_VERSION = "bop19-errors-v2"  # bump when the error computation changes (v2: VSD snaps to 1/256 px as GL)
+# Bump when the error computation changes (v2: VSD snaps to 1/256 px as GL; v3: meta holds the input
+# warnings, repeated on a cache hit, and refused inputs (no estimate, none on a target image) are never cached).
+ENGINE_VERSION = "bop19-errors-v3"
 
 
 def _grid(start: float, stop: float, step: float) -> tuple[float, ...]:
@@ -440,7 +442,7 @@ def digest_inputs(h: Any, results_csv: Path, ds: BopDataset, split: str, targets
     file,) per scene of ``images`` scene_gt.json, scene_gt_info.json and scene_camera.json, (and each
     image's depth PNG). Shared by the BOP19 and BOP24 cache keys."""
     _file_digest(h, results_csv)
-    _file_digest(h, ds.path / targets_filename)
+    _file_digest(h, ds.targets_path(targets_filename))
     _file_digest(h, ds.models_dir("eval") / "models_info.json")
     for obj_id in sorted(obj_ids):
         _file_digest(h, ds.model_path(obj_id, "eval"))
@@ -503,16 +505,17 @@ def _check_target_models(ds: BopDataset, targets: Sequence[Any],
     for obj_id in sorted({t.obj_id for t in targets}):
         if obj_id not in info:
             raise BopFormatError(f"{info_path}: no entry for target object {obj_id} "
-                                 f"(every object of {ds.path / targets_filename} needs one)")
+                                 f"(every object of {ds.targets_path(targets_filename)} needs one)")
         if not ds.has_model(obj_id, "eval"):
             raise BopFormatError(f"{ds.model_path(obj_id, 'eval')}: model of target object {obj_id} not found "
                                  "(every target object needs an eval model)")
     return info
 
 
-def _warn_untargeted(estimates: Sequence[PoseEstimate], targets: Sequence[Any], obj_ids: Sequence[int],
-                     results_csv: Path) -> None:
-    """Warn about estimates that cannot score: unknown object, scene or image (bop_toolkit ignores them)."""
+def _untargeted_messages(estimates: Sequence[PoseEstimate], targets: Sequence[Any],
+                         obj_ids: Sequence[int]) -> list[str]:
+    """One message per kind of estimate that cannot score: unknown object, scene or image (bop_toolkit
+    ignores them silently), with the count and the first one; without the file name (see :func:`_warn`)."""
     scenes = {t.scene_id for t in targets}
     images = {(t.scene_id, t.im_id) for t in targets}
     known = set(obj_ids)
@@ -524,17 +527,51 @@ def _warn_untargeted(estimates: Sequence[PoseEstimate], targets: Sequence[Any], 
             kinds.setdefault("scene without targets", []).append(est)
         elif (est.scene_id, est.im_id) not in images:
             kinds.setdefault("image without targets", []).append(est)
-    for kind, ests in kinds.items():
-        e = ests[0]
-        warnings.warn(f"{results_csv}: {len(ests)} estimate(s) for a {kind} are ignored (first: scene {e.scene_id} "
-                      f"image {e.im_id} object {e.obj_id})", stacklevel=3)
+    return [f"{len(ests)} estimate(s) for a {kind} are ignored (first: scene {ests[0].scene_id} image "
+            f"{ests[0].im_id} object {ests[0].obj_id})" for kind, ests in kinds.items()]
+
+
+def _warn(results_csv: Path, messages: Iterable[str]) -> None:
+    """Warn ``results_csv: message`` for each message (computed now, or kept in a cached table's meta)."""
+    for message in messages:
+        warnings.warn(f"{results_csv}: {message}", stacklevel=3)
+
+
+def _warn_untargeted(estimates: Sequence[PoseEstimate], targets: Sequence[Any], obj_ids: Sequence[int],
+                     results_csv: Path) -> list[str]:
+    """Warn about estimates that cannot score (:func:`_untargeted_messages`); returns the messages."""
+    messages = _untargeted_messages(estimates, targets, obj_ids)
+    _warn(results_csv, messages)
+    return messages
+
+
+def require_estimates_on_targets(estimates: Sequence[PoseEstimate], images: Iterable[tuple[int, int]],
+                                 results_csv: Path, split: str, targets_path: Path) -> None:
+    """Refuse a results file that cannot score anything: no estimate at all (``check-submission``
+    refuses it too), or none on an image of the targets file (another split, image set or dataset: the
+    toolkit would score 0 without a word). Estimates only partly outside the targets are warned about
+    (:func:`_untargeted_messages`)."""
+    if not estimates:
+        raise BopFormatError(f"{results_csv}: the result file holds no estimates (only the header); "
+                             "expected one line per pose estimate")
+    target_images = set(images)
+    if any((e.scene_id, e.im_id) in target_images for e in estimates):
+        return
+    est_images = {(e.scene_id, e.im_id) for e in estimates}
+    first = min(est_images)
+    raise BopFormatError(
+        f"{results_csv}: none of its {len(estimates)} estimates on {len(est_images)} images (first: scene "
+        f"{first[0]} image {first[1]}) falls on one of the {len(target_images)} target images of {targets_path} "
+        f"(split '{split}'); it would score 0. Check the dataset and split of the file name "
+        "(METHOD_DATASET-SPLIT.csv), --dataset, --split and the targets file")
 
 
 def dataset_and_split(results_csv: Path, dataset_root: str | os.PathLike[str], dataset: str | None,
                       split: str | None) -> tuple[BopDataset, str]:
     """The dataset and split a results file is scored on: the arguments when given, else its BOP file
     name (``METHOD_DATASET-SPLIT[_TYPE].csv``); a name that does not parse is an error only when
-    ``dataset`` is not given."""
+    ``dataset`` is not given. A ``split`` that is not the one the name gives is refused
+    (:func:`_check_split_of_name`)."""
     name = None
     try:
         name = parse_result_filename(results_csv)
@@ -542,7 +579,28 @@ def dataset_and_split(results_csv: Path, dataset_root: str | os.PathLike[str], d
         if dataset is None:
             raise
     ds = BopDataset(dataset_root, dataset or name.dataset)  # type: ignore[union-attr]  # name set unless dataset
+    if name is not None and split is not None and name.dataset == ds.name:  # a name of another dataset says nothing
+        _check_split_of_name(results_csv, ds, name.split, name.split_type, split)
     return ds, _resolve_split(ds, name.split if name else None, name.split_type if name else None, split)
+
+
+def _check_split_of_name(results_csv: Path, ds: BopDataset, name_split: str, name_split_type: str | None,
+                         split: str) -> None:
+    """A split asked for must be the one the file name gives (the toolkit scores a file on the split of its
+    name and nothing else): the same split folder when the name has a split type, else any type of the
+    same split (``hb-test`` with ``test_kinect``). Another split has other GT under the same scene and
+    image ids (a PBR split), so its score would be wrong without a word."""
+    if name_split_type is not None:
+        named = ds.resolve_split(name_split, name_split_type)
+        if split == named:
+            return
+    else:
+        named = name_split
+        if split == name_split or split.startswith(f"{name_split}_"):
+            return
+    raise BopFormatError(f"{results_csv}: the file name gives split '{named}' but split '{split}' was asked for "
+                         "(--split); a results file is scored on the split of its name "
+                         "(METHOD_DATASET-SPLIT[-TYPE].csv): rename the file or leave --split out")
 
 
 def _resolve_split(ds: BopDataset, name_split: str | None, name_split_type: str | None, split: str | None) -> str:
@@ -609,11 +667,15 @@ def compute_error_tables(
         cache_path = cache_root / f"errors_{key}"
         cached = _load_cached_tables(cache_path)
         if cached is not None:
+            _warn(results_csv, cached.meta.get("warnings", []))
             return cached
 
     estimates = load_bop19_csv(results_csv, allow_non_rotation=allow_non_rotation)
-    times = estimates_to_image_times(estimates)
-    _warn_untargeted(estimates, targets, ds.params.obj_ids or list(ds.models_info("eval")), results_csv)
+    require_estimates_on_targets(estimates, ((t.scene_id, t.im_id) for t in targets), results_csv, split,
+                                 ds.targets_path(cfg.targets_filename))
+    times = estimates_to_image_times(estimates, results_csv)
+    input_warnings = _warn_untargeted(estimates, targets, ds.params.obj_ids or list(ds.models_info("eval")),
+                                      results_csv)
     jobs = _build_jobs(estimates, targets)
     inst_counts: dict[tuple[int, int], dict[int, int]] = {}
     for t in targets:
@@ -655,6 +717,7 @@ def compute_error_tables(
         "scene_ids": [int(s) for s in scene_ids],
         "average_time_per_image": -1.0 if times is None else float(np.mean(list(times.values()))),
         "n_estimates": len(estimates),
+        "warnings": input_warnings,  # repeated on a cache hit, prefixed with the results file
     }
     tables = ErrorTables(errors, gts, meta)
     if cache_path is not None:

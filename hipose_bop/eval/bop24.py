@@ -54,7 +54,9 @@ __all__ = [
     "write_scores_bop24",
 ]
 
-ENGINE_VERSION = "bop24-errors-v1"  # bump when the pair selection or the stored columns change
+# Bump when the pair selection or the stored columns change (v2: meta holds the input warnings, repeated
+# on a cache hit; refused inputs are never cached).
+ENGINE_VERSION = "bop24-errors-v2"
 
 
 def _grid(start: float, stop: float, step: float) -> tuple[float, ...]:
@@ -119,6 +121,24 @@ class DetectionScores:
 
 
 # ------------------------------------------------------------------------------------ stage 1
+
+
+def _cap_message(estimates: Sequence[PoseEstimate], kept: Sequence[tuple[int, PoseEstimate]],
+                 max_per_image: int) -> str | None:
+    """The warning for the estimates beyond the per-image cap (the toolkit's ``inout.load_bop_results``
+    logs "Ignored N estimates."), or None when every estimate is kept."""
+    n_ignored = len(estimates) - len(kept)
+    if n_ignored <= 0:
+        return None
+    per_image: dict[tuple[int, int], int] = {}
+    for est in estimates:
+        key = (est.scene_id, est.im_id)
+        per_image[key] = per_image.get(key, 0) + 1
+    over = sorted((key for key, n in per_image.items() if n > max_per_image), key=lambda k: (-per_image[k], k))
+    worst = over[0]
+    return (f"{n_ignored} estimate(s) on {len(over)} image(s) are ignored: BOP'24 keeps the {max_per_image} "
+            f"best-scored estimates per image (most: {per_image[worst]} in scene {worst[0]} image {worst[1]}; "
+            f"the toolkit logs \"Ignored {n_ignored} estimates.\")")
 
 
 def _select_estimates(estimates: Sequence[PoseEstimate], max_per_image: int) -> list[tuple[int, PoseEstimate]]:
@@ -210,7 +230,7 @@ def _bop19_rows(results_csv: Path, ds: BopDataset, split: str, cache_root: Path,
                 allow_non_rotation: bool) -> pd.DataFrame | None:
     """Error rows of a cached BOP19 table of the same inputs (default BOP19 parameters), if any."""
     cfg19 = bop19.Bop19Config(max_sym_disc_step=max_sym_disc_step)
-    if not (ds.path / cfg19.targets_filename).is_file():
+    if not (ds.targets_path(cfg19.targets_filename)).is_file():
         return None
     try:
         targets19 = ds.targets_bop19(cfg19.targets_filename)
@@ -254,7 +274,7 @@ def compute_detection_error_tables(
     results_csv = Path(results_csv)
     ds, split = bop19.dataset_and_split(results_csv, dataset_root, dataset, split)
     dataset = ds.name
-    images = load_targets_bop24(ds.path / cfg.targets_filename)
+    images = load_targets_bop24(ds.targets_path(cfg.targets_filename))
     gts = _gt_table(ds, split, images)
     gts["valid"] = gts["visib_fract"].to_numpy() >= cfg.visib_gt_min
     image_objs: dict[tuple[int, int], set[int]] = {}
@@ -275,13 +295,20 @@ def compute_detection_error_tables(
         cache_path = cache_root / f"errors_{key}"
         cached = bop19._load_cached_tables(cache_path)
         if cached is not None:
+            bop19._warn(results_csv, cached.meta.get("warnings", []))
             return cached
 
     estimates = load_bop19_csv(results_csv, allow_non_rotation=allow_non_rotation)
+    bop19.require_estimates_on_targets(estimates, images, results_csv, split, ds.targets_path(cfg.targets_filename))
     # Unknown objects and images outside the targets are ignored, as by the toolkit, with a warning.
-    bop19._warn_untargeted(estimates, [bop19._ImageJob(s, i, []) for s, i in images],
-                           ds.params.obj_ids or list(info), results_csv)
-    kept = _select_estimates(estimates, cfg.estimates_per_image(dataset))
+    input_warnings = bop19._warn_untargeted(estimates, [bop19._ImageJob(s, i, []) for s, i in images],
+                                            ds.params.obj_ids or list(info), results_csv)
+    max_per_image = cfg.estimates_per_image(dataset)
+    kept = _select_estimates(estimates, max_per_image)
+    cap = _cap_message(estimates, kept, max_per_image)
+    if cap is not None:
+        input_warnings.append(cap)
+        bop19._warn(results_csv, [cap])
     average_time = _average_time(kept)
     wanted = {(e.scene_id, e.im_id, e.obj_id, i) for i, e in kept
               if e.obj_id in image_objs.get((e.scene_id, e.im_id), ())}
@@ -325,6 +352,7 @@ def compute_detection_error_tables(
         "n_estimates_kept": len(kept),
         "n_pairs_reused_from_bop19": int(len(reused)),
         "visib_gt_min": cfg.visib_gt_min,
+        "warnings": input_warnings,  # repeated on a cache hit, prefixed with the results file
     }
     tables = bop19.ErrorTables(errors, gts, meta)
     if cache_path is not None:

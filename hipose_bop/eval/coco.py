@@ -27,6 +27,23 @@ Stricter than the toolkit (refused with the record named, ``DetectionFormatError
 (``bbox`` included, which the BOP'22 format requires), a bad RLE (counts that do not parse or do not
 sum to H*W, checked by the loader; a size other than the image's), a (scene, image) that is not in the
 split, and times that differ by more than 1 ms within an image (the toolkit's ``check_consistent_timings``).
+A target outside the split is refused naming the targets file
+(:func:`hipose_bop.data.gt_coco.load_split_targets`).
+
+Where the toolkit only logs, or says nothing, a warning names the results file with the count and the
+first record: records on images without targets (dropped, as the toolkit drops them), records of a
+``category_id`` that is no object of the dataset (they can match no GT), no record left to score (every
+score -1, the toolkit's "Error when loading the result") and target images without any GT to score
+against (COCOeval's -1).
+
+The GT (``gt_source``): ``compute`` builds it from the masks (:mod:`hipose_bop.data.gt_coco`); ``file``
+reads ``scene_gt_coco[_modal].json`` as the toolkit does, refusing a file whose record of inputs says it
+is out of date (with the ``gt-coco`` command that rewrites it) and reading a file without a record (the
+toolkit's own) as given, with one warning; ``auto`` reads a current file and computes the GT of every
+other scene — a stale file (one warning with the count), a missing one, and a file without a record
+whenever its masks are there to compute from (the computed GT is what ``calc_gt_coco.py`` writes; the
+file is read, with the warning, only where the masks are absent). Every file read must hold every target
+image of its scene.
 """
 
 from __future__ import annotations
@@ -36,6 +53,7 @@ import copy
 import io
 import math
 import os
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,8 +63,14 @@ import numpy as np
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
-from hipose_bop.data import BopDataset, load_json, save_json_atomic
-from hipose_bop.data.gt_coco import gt_coco_path, scene_gt_coco, target_images
+from hipose_bop.data import BopDataset, BopFormatError, load_json, save_json_atomic
+from hipose_bop.data.gt_coco import (
+    gt_coco_command,
+    gt_coco_path,
+    gt_coco_state,
+    load_split_targets,
+    scene_gt_coco,
+)
 from hipose_bop.detections import Detection, DetectionFormatError, DetectionSet, load_detections
 from hipose_bop.results import parse_result_filename
 
@@ -168,8 +192,8 @@ def validate_coco_detections(dets: DetectionSet, ds: BopDataset, split: str, ann
     """
     if not dets.detections:
         raise DetectionFormatError(f"{dets.source}: no detection records (bop_toolkit refuses empty results)")
-    width, height = (int(v) for v in ds.params.im_size)
     images: dict[int, set[int]] = {}
+    sizes: dict[int, tuple[int, int]] = {}  # (W, H) per scene: HOT3D's Quest3 and Aria scenes differ
     first_time: dict[tuple[int, int], tuple[float, int]] = {}
     for index, det in enumerate(dets.detections):
         if det.scene_id not in images:
@@ -179,6 +203,9 @@ def validate_coco_detections(dets: DetectionSet, ds: BopDataset, split: str, ann
                 f"{_record_name(dets, index, det)}: image not in split '{split}' of {ds.name} "
                 f"(expected a scene folder and an image id of its scene_camera.json)")
         if det.segmentation_rle is not None:
+            if det.scene_id not in sizes:
+                sizes[det.scene_id] = ds.image_size(split, det.scene_id)
+            width, height = sizes[det.scene_id]
             problem = _check_rle(det.segmentation_rle, height, width)
             if problem:
                 raise DetectionFormatError(f"{_record_name(dets, index, det)}: {problem}")
@@ -248,16 +275,109 @@ def _average_time(records: Sequence[dict[str, Any]]) -> float:
     return float(np.mean(list(times.values()))) if available else -1.0
 
 
+@dataclass
+class _GtNotes:
+    """What the GT choice of each scene is told once per evaluation: stale files recomputed (auto),
+    files without a record read as given."""
+
+    stale: list[tuple[Path, str]] = field(default_factory=list)
+    unrecorded: list[Path] = field(default_factory=list)
+
+
+def _computable(ds: BopDataset, split: str, scene_id: int, bbox_type: str) -> bool:
+    """Whether the scene's COCO GT can be built from its files (scene_gt, scene_gt_info and masks)."""
+    return (ds.has_scene_json(split, scene_id, "scene_gt") and ds.has_gt_info(split, scene_id)
+            and ds.has_masks(split, scene_id, visible=True)
+            and (bbox_type == "modal" or ds.has_masks(split, scene_id, visible=False)))
+
+
+def _check_gt_file(path: Path, data: Any, images: Mapping[int, Any], ann_type: str, rewrite: str) -> None:
+    """A COCO GT file as the evaluation uses it: its structure, and every target image of the scene."""
+    if not isinstance(data, dict) or not {"images", "annotations", "categories"} <= set(data):
+        raise DetectionFormatError(f"{path}: expected a COCO dict with images, annotations and categories")
+    for key, fields in (("images", ("id",)), ("categories", ("id",)),
+                        ("annotations", ("id", "image_id", "category_id", "bbox", "area",
+                                         *(("segmentation",) if ann_type == "segm" else ())))):
+        entries = data[key]
+        if not isinstance(entries, list):
+            raise BopFormatError(f"{path}: key '{key}' must be a list; got {type(entries).__name__}")
+        for index, entry in enumerate(entries):
+            missing = [f for f in fields if not isinstance(entry, dict) or f not in entry]
+            if missing:
+                raise BopFormatError(f"{path}: {key}[{index}] is missing key '{missing[0]}'")
+            for f in ("id", "image_id", "category_id"):
+                if f in entry and (not isinstance(entry[f], int) or isinstance(entry[f], bool)):
+                    raise BopFormatError(f"{path}: key '{key}[{index}]/{f}' must be an integer; got {entry[f]!r}")
+    present = {image["id"] for image in data["images"]}
+    lacking = [im_id for im_id in images if im_id not in present]
+    if lacking:
+        raise BopFormatError(f"{path}: lacks {len(lacking)} of the {len(images)} target image(s) of its scene (first "
+                             f"image {lacking[0]}); rewrite it with `{rewrite}`")
+
+
 def _scene_annotations(ds: BopDataset, split: str, scene_id: int, images: Mapping[int, Any],
-                       cfg: CocoConfig, gt_source: str) -> dict[str, Any]:
+                       cfg: CocoConfig, gt_source: str, notes: _GtNotes) -> dict[str, Any]:
     bbox_type = cfg.bbox_type if cfg.ann_type == "bbox" else "amodal"  # the toolkit: modal only for bbox
-    path = gt_coco_path(ds, split, scene_id, bbox_type)
-    if gt_source == "file" or (gt_source == "auto" and path.is_file()):
-        data = load_json(path)
-        if not isinstance(data, dict) or not {"images", "annotations", "categories"} <= set(data):
-            raise DetectionFormatError(f"{path}: expected a COCO dict with images, annotations and categories")
-        return data
-    return scene_gt_coco(ds, split, scene_id, images, bbox_type)
+    if gt_source == "compute":
+        return scene_gt_coco(ds, split, scene_id, images, bbox_type)
+    state = gt_coco_state(ds, split, scene_id, bbox_type)
+    path = state.path
+    rewrite = gt_coco_command(ds, split, bbox_type, cfg.targets_filename)
+    if state.state == "missing":
+        if gt_source == "file":
+            raise BopFormatError(f"{path}: COCO GT file not found; write it with `{rewrite}` (or use --gt compute)")
+        return scene_gt_coco(ds, split, scene_id, images, bbox_type)
+    if state.state == "stale":
+        if gt_source == "file":
+            raise BopFormatError(f"{path}: out of date: {state.reason}; rewrite it with `{rewrite}` (or use --gt "
+                                 "compute)")
+        notes.stale.append((path, state.reason))
+        return scene_gt_coco(ds, split, scene_id, images, bbox_type)
+    if state.state == "unrecorded":
+        if gt_source == "auto" and _computable(ds, split, scene_id, bbox_type):
+            return scene_gt_coco(ds, split, scene_id, images, bbox_type)  # what calc_gt_coco.py writes
+        notes.unrecorded.append(path)
+    data: dict[str, Any] = load_json(path)
+    _check_gt_file(path, data, images, cfg.ann_type, rewrite)
+    return data
+
+
+def _warn_gt_notes(notes: _GtNotes, rewrite: str) -> None:
+    if notes.stale:
+        path, reason = notes.stale[0]
+        warnings.warn(f"{len(notes.stale)} scene_gt_coco file(s) are out of date and were recomputed from "
+                      f"scene_gt.json, scene_gt_info.json and the masks (first: {path}: {reason}); rewrite them "
+                      f"with `{rewrite}`", stacklevel=3)
+    if notes.unrecorded:
+        warnings.warn(f"{len(notes.unrecorded)} scene_gt_coco file(s) have no record of their inputs (written by "
+                      "the BOP toolkit or an older hipose-bop) and are read as given, unchecked against "
+                      f"scene_gt.json, scene_gt_info.json and the masks (first: {notes.unrecorded[0]}); "
+                      f"`{rewrite}` rewrites them with a record", stacklevel=3)
+
+
+def _warn_records(dets: DetectionSet, targets_org: Mapping[int, Mapping[int, Any]], categories: set[int],
+                  dataset: str) -> None:
+    """The records the toolkit drops or cannot match without a word: one warning per kind, with the count
+    and the first record."""
+    off_target: list[int] = []
+    unknown: list[int] = []
+    for index, det in enumerate(dets.detections):
+        if det.im_id not in targets_org.get(det.scene_id, {}):
+            off_target.append(index)
+        elif det.obj_id not in categories:
+            unknown.append(index)
+
+    def first(indices: list[int]) -> str:
+        det = dets.detections[indices[0]]
+        return f"record {indices[0]} (scene {det.scene_id}, image {det.im_id}, category_id {det.obj_id})"
+
+    if off_target:
+        warnings.warn(f"{dets.source}: {len(off_target)} record(s) on images without targets are ignored, as "
+                      f"bop_toolkit ignores them (first: {first(off_target)})", stacklevel=3)
+    if unknown:
+        warnings.warn(f"{dets.source}: {len(unknown)} record(s) of a category_id that is no object of {dataset} "
+                      f"match no GT and count for no object (first: {first(unknown)}; known: "
+                      f"{sorted(categories)})", stacklevel=3)
 
 
 def _per_object(coco_eval: Any) -> dict[int, dict[str, float]]:
@@ -286,18 +406,16 @@ def evaluate_coco_detections(
 ) -> CocoScores:
     """Score a DetectionSet as eval_bop22_coco.py does.
 
-    gt_source: "file" reads ``scene_gt_coco[_modal].json`` (as the toolkit), "compute" builds it from
-    the masks in memory (``hipose_bop.data.gt_coco``), "auto" reads it where present, else computes.
+    gt_source: "file" reads ``scene_gt_coco[_modal].json`` (as the toolkit; refused when its record says
+    it is out of date), "compute" builds it from the masks in memory (``hipose_bop.data.gt_coco``), "auto"
+    reads a current file and computes the others (the module docstring has the rules).
     """
     cfg = config or CocoConfig()
     if gt_source not in ("auto", "file", "compute"):
         raise ValueError(f"gt_source must be 'auto', 'file' or 'compute', got {gt_source!r}")
     ds = BopDataset(dataset_root, dataset)
     validate_coco_detections(dets, ds, split, cfg.ann_type)
-    targets = load_json(ds.path / cfg.targets_filename)
-    if not isinstance(targets, list):
-        raise DetectionFormatError(f"{ds.path / cfg.targets_filename}: expected a list of targets")
-    targets_org = target_images(targets)
+    targets_org = load_split_targets(ds, split, cfg.targets_filename)
 
     all_records = [_result_record(d) for d in dets.detections]
     by_scene: dict[int, list[dict[str, Any]]] = {}
@@ -307,8 +425,9 @@ def evaluate_coco_detections(
 
     merged_ann: dict[str, Any] = {}
     merged_results: list[dict[str, Any]] = []
+    notes = _GtNotes()
     for i, (scene_id, images) in enumerate(targets_org.items()):
-        ann = _scene_annotations(ds, split, scene_id, images, cfg, gt_source)
+        ann = _scene_annotations(ds, split, scene_id, images, cfg, gt_source, notes)
         ann["images"] = [img for img in ann["images"] if img["id"] in images]
         ann["annotations"] = [a for a in ann["annotations"] if a["image_id"] in images]
         results = [r for r in by_scene.get(scene_id, []) if r["image_id"] in images]
@@ -320,6 +439,8 @@ def evaluate_coco_detections(
                 record["image_id"] += offset  # in place, as merge_coco_results (the time keys see it)
             merged_results += results
 
+    bbox_type = cfg.bbox_type if cfg.ann_type == "bbox" else "amodal"
+    _warn_gt_notes(notes, gt_coco_command(ds, split, bbox_type, cfg.targets_filename))
     average_time = _average_time(all_records)
     with _quiet():
         coco_gt = COCO()
@@ -328,6 +449,14 @@ def evaluate_coco_detections(
     cat_ids = sorted(coco_gt.getCatIds())
     n_gt = {int(c): sum(1 for a in merged_ann["annotations"] if a["category_id"] == c and not a.get("ignore"))
             for c in cat_ids}
+    _warn_records(dets, targets_org, {int(c) for c in cat_ids}, dataset)
+    if not merged_results:
+        warnings.warn(f"{dets.source}: no record is left to score ({len(dets.detections)} record(s), none on a "
+                      f"target image of {ds.targets_path(cfg.targets_filename)}): every score is -1, as bop_toolkit "
+                      "writes it", stacklevel=2)
+    elif not any(n_gt.values()):
+        warnings.warn(f"{dets.source}: the target images have no GT annotation to score against (every GT is "
+                      "ignored or has no visible pixel): every AP and AR is -1", stacklevel=2)
     if not merged_results:
         # loadRes([]) raises IndexError; the toolkit then writes -1 everywhere.
         scores = {name: -1.0 for name in RES_TYPES}

@@ -175,7 +175,7 @@ def results_filename(ds: BopDataset, split: str, options: PoseFromGt | CocoFromG
 def _target_images(ds: BopDataset, targets_filename: str) -> dict[int, list[int]]:
     """{scene_id: [im_id, ...]}: ``misc.reorganize_targets`` order (scenes, then images, first seen)."""
     out: dict[int, list[int]] = {}
-    for scene_id, im_id in load_targets_bop24(ds.path / targets_filename):
+    for scene_id, im_id in load_targets_bop24(ds.targets_path(targets_filename)):
         out.setdefault(scene_id, []).append(im_id)
     return out
 
@@ -360,5 +360,5 @@ def write_results_from_gt(
 
 def _check_not_empty(ds: BopDataset, split: str, options: PoseFromGt | CocoFromGt, count: int) -> None:
     if count == 0:
-        raise ValueError(f"{ds.path / options.targets_filename}: no GT instance in the target images of split "
+        raise ValueError(f"{ds.targets_path(options.targets_filename)}: no GT instance in the target images of split "
                          f"{split!r}; nothing to write")

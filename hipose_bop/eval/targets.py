@@ -24,6 +24,7 @@ from hipose_bop.data.io import BopFormatError, load_json, save_json_atomic
 
 __all__ = [
     "TARGETS_FILENAMES",
+    "check_min_visib_fract",
     "enumerate_targets_bop19",
     "enumerate_targets_bop24",
     "load_targets_bop24",
@@ -40,9 +41,20 @@ def _split_scene_ids(ds: BopDataset, split: str) -> list[int]:
     return ds.scene_ids(split)
 
 
+def check_min_visib_fract(min_visib_fract: float) -> float:
+    """``min_visib_fract`` as a float in [0, 1]; NaN, infinities and values outside are refused (NaN or
+    anything above 1 would select no GT instance and write an empty target list)."""
+    value = float(min_visib_fract)
+    if not (0.0 <= value <= 1.0):  # also False for NaN
+        raise ValueError(f"--min-visib-fract (min_visib_fract) must be a visible fraction in [0, 1]; "
+                         f"got {value!r}")
+    return value
+
+
 def enumerate_targets_bop19(ds: BopDataset, split: str, min_visib_fract: float = 0.1,
                             scene_ids: Sequence[int] | None = None) -> list[dict[str, int]]:
     """BOP19 target records of a split (see the module docstring); needs ``scene_gt_info.json``."""
+    min_visib_fract = check_min_visib_fract(min_visib_fract)
     out: list[dict[str, int]] = []
     for scene_id in (scene_ids if scene_ids is not None else _split_scene_ids(ds, split)):
         info_path = ds.scene_file(split, scene_id, "scene_gt_info")
@@ -83,12 +95,34 @@ def write_targets(dataset_root: str | os.PathLike[str], dataset: str, task: str 
     split = split or ds.params.test_split
     if split == "test" and ds.params.test_split != "test":
         split = ds.params.test_split  # e.g. tless: test -> test_primesense, the toolkit's default split type
+    min_visib_fract = check_min_visib_fract(min_visib_fract)
     fn = enumerate_targets_bop19 if task == "bop19" else enumerate_targets_bop24
     records = fn(ds, split, min_visib_fract)
-    path = Path(out) if out is not None else ds.path / TARGETS_FILENAMES[task]
+    path = Path(out) if out is not None else ds.targets_path(TARGETS_FILENAMES[task])
+    if not records:
+        _refuse_empty_targets(ds, split, min_visib_fract, path)
     path.parent.mkdir(parents=True, exist_ok=True)
     save_json_atomic(path, records)
     return path
+
+
+def _refuse_empty_targets(ds: BopDataset, split: str, min_visib_fract: float, path: Path) -> None:
+    """An empty target list from a split that has GT instances would make every submission score 0:
+    refuse it, saying how many instances there are and how visible the most visible one is. A split
+    without any GT instance has no targets, and its empty list is written."""
+    n_instances, n_images, most = 0, 0, 0.0
+    for scene_id in _split_scene_ids(ds, split):
+        scene_gt = ds.scene_json(split, scene_id, "scene_gt")
+        for im_id in sorted(scene_gt):
+            infos = ds.gt_info(split, scene_id, im_id)
+            n_images += 1
+            n_instances += len(infos)
+            most = max([most, *(info.visib_fract for info in infos)])
+    if n_instances == 0:
+        return
+    raise BopFormatError(f"{path}: not written: no GT instance of split '{split}' of {ds.path} has visib_fract >= "
+                         f"{min_visib_fract} ({n_instances} instances in {n_images} images, the most visible "
+                         f"{most:.3f}); an empty target list would score every submission 0")
 
 
 def load_targets_bop24(path: str | os.PathLike[str]) -> list[tuple[int, int]]:

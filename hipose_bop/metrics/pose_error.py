@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
+from hipose_bop._numba_cache import njit
 from hipose_bop.metrics.symmetry import symmetries_to_arrays
 
 if TYPE_CHECKING:
@@ -193,6 +194,32 @@ def _project_many(pts: NDArray[np.float64], K: NDArray[np.float64], R: NDArray[n
     return uvw[..., :2] / uvw[..., 2:3]
 
 
+@njit(cache=True)
+def _max_projection_distances(pts, P_e, P_g):  # pragma: no cover - numba
+    """max over the points of |pi(P_e x) - pi(P_g[s] x)| px for each s: pts (N, 3), P_e (3, 4), P_g (S, 3, 4)
+    (P = [K R | K t]); one pass, no (S, N, 3) temporaries."""
+    n_syms, n_pts = P_g.shape[0], pts.shape[0]
+    out = np.zeros(n_syms)
+    for i in range(n_pts):
+        x, y, z = pts[i, 0], pts[i, 1], pts[i, 2]
+        w = P_e[2, 0] * x + P_e[2, 1] * y + P_e[2, 2] * z + P_e[2, 3]
+        ue = (P_e[0, 0] * x + P_e[0, 1] * y + P_e[0, 2] * z + P_e[0, 3]) / w
+        ve = (P_e[1, 0] * x + P_e[1, 1] * y + P_e[1, 2] * z + P_e[1, 3]) / w
+        for s in range(n_syms):
+            P = P_g[s]
+            wg = P[2, 0] * x + P[2, 1] * y + P[2, 2] * z + P[2, 3]
+            du = ue - (P[0, 0] * x + P[0, 1] * y + P[0, 2] * z + P[0, 3]) / wg
+            dv = ve - (P[1, 0] * x + P[1, 1] * y + P[1, 2] * z + P[1, 3]) / wg
+            d2 = du * du + dv * dv
+            if d2 > out[s] or d2 != d2:  # NaN propagates, as np.max does
+                out[s] = d2
+    return np.sqrt(out)
+
+
+# With this few symmetries the hull/probe lower bounds cannot prune: one compiled pass over every vertex.
+_MSPD_DIRECT_MAX_SYMS = 4
+
+
 def _min_of_max_pruned(
     n_syms: int,
     levels: Sequence[Callable[[NDArray[np.int64]], NDArray[np.float64]]],
@@ -305,6 +332,10 @@ def mspd(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: Arra
     R_gs = R_g[None] @ R_s
     t_gs = t_s @ R_g.T + t_g
     project_many: Callable[..., NDArray[np.float64]]
+    if project is None and len(R_s) <= _MSPD_DIRECT_MAX_SYMS:
+        P_e = np.concatenate([K @ R_e, (K @ t_e)[:, None]], axis=1)
+        P_g = np.concatenate([K[None] @ R_gs, (t_gs @ K.T)[:, :, None]], axis=2)
+        return float(np.min(_max_projection_distances(model.pts, P_e, P_g)))
     if project is None:
         proj_est = _project(model.pts, K, R_e, t_e)
         project_many = functools.partial(_project_many, K=K)

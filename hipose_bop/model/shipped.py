@@ -9,6 +9,11 @@ matplotlib) and held-out metrics.
 Reading is checked before anything is unpickled: the file's SHA-256 must equal the card's, so a
 corrupt or edited file is refused with one line naming it; then the file is read with
 ``torch.load(weights_only=True)`` (``model.convert.load_checkpoint_file``, untrusted input).
+
+A copy without its card is still checked: the cards of the package's own assets (``hipose_bop/assets``)
+are always there, so a file named like a shipped one (``demo_network.pt``) is checked against the
+package's card of that name (:func:`verify_shipped_checkpoint`), and a file whose ``format`` says it is a
+shipped state dict must have the SHA-256 of one of them (:func:`verify_claimed_shipped`).
 """
 
 from __future__ import annotations
@@ -28,7 +33,11 @@ from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
 from hipose_bop.model.convert import load_checkpoint_file
 
 __all__ = [
+    "SHIPPED_ASSETS",
     "SHIPPED_FORMAT",
+    "package_cards",
+    "claims_shipped_format",
+    "verify_claimed_shipped",
     "ShippedCheckpointError",
     "ShippedCheckpoint",
     "card_path",
@@ -42,6 +51,7 @@ __all__ = [
 ]
 
 SHIPPED_FORMAT = "hipose-bop shipped fp16 state dict v1"
+SHIPPED_ASSETS = Path(__file__).resolve().parents[1] / "assets"  # the package's own shipped files and cards
 
 
 class ShippedCheckpointError(ValueError):
@@ -64,27 +74,75 @@ def card_path(path: str | Path) -> Path:
     return path.with_name(path.stem + ".card.json")
 
 
-def verify_shipped_checkpoint(path: str | Path) -> dict[str, Any]:
+def _read_card(card_file: Path) -> tuple[dict[str, Any], str]:
+    try:
+        card = json.loads(card_file.read_text())
+        return card, str(card["sha256"]).lower()
+    except (OSError, json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as error:
+        raise ShippedCheckpointError(f"{card_file}: not a model card with a 'sha256' field ({error})") from None
+
+
+def package_cards() -> dict[str, Path]:
+    """{file name of a shipped checkpoint: its model card} of the package's own assets."""
+    cards: dict[str, Path] = {}
+    for card_file in sorted(SHIPPED_ASSETS.glob("*.card.json")):
+        card, _ = _read_card(card_file)
+        cards[str(card.get("file") or card_file.name.replace(".card.json", ".pt"))] = card_file
+    return cards
+
+
+def verify_shipped_checkpoint(path: str | Path, sha256: str | None = None) -> dict[str, Any]:
     """Check the file against the SHA-256 of its model card; return the card.
 
-    Raises ShippedCheckpointError (one line naming the file) for a missing file or card, an unreadable
-    card, or a hash mismatch (corrupt or edited file)."""
+    The card is ``<name>.card.json`` beside the file or, when the copy came without it, the package's
+    own card of that file name (``hipose_bop/assets``). ``sha256``: the file's, when the caller has it.
+    Raises ShippedCheckpointError (one line naming the file) for a missing file, a missing card that
+    the package does not have either, an unreadable card, or a hash mismatch (corrupt or edited file)."""
     path = Path(path)
     card_file = card_path(path)
     if not path.is_file():
         raise ShippedCheckpointError(f"{path}: shipped checkpoint not found")
-    if not card_file.is_file():
-        raise ShippedCheckpointError(f"{path}: its model card {card_file.name} is missing (needed for the SHA-256)")
-    try:
-        card = json.loads(card_file.read_text())
-        expected = str(card["sha256"]).lower()
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as error:
-        raise ShippedCheckpointError(f"{card_file}: not a model card with a 'sha256' field ({error})") from None
-    actual = file_sha256(path)
+    beside = card_file.is_file()
+    if not beside:
+        packaged = package_cards().get(path.name)
+        if packaged is None:
+            raise ShippedCheckpointError(f"{path}: its model card {card_file.name} is missing "
+                                         "(needed for the SHA-256)")
+        card_file = packaged
+    card, expected = _read_card(card_file)
+    actual = sha256 or file_sha256(path)
     if actual != expected:
-        raise ShippedCheckpointError(f"{path}: SHA-256 {actual[:16]}... does not match its model card "
-                                     f"{card_file.name} ({expected[:16]}...): the file is corrupt or was edited")
+        if beside:
+            raise ShippedCheckpointError(f"{path}: SHA-256 {actual[:16]}... does not match its model card "
+                                         f"{card_file.name} ({expected[:16]}...): the file is corrupt or was edited")
+        raise ShippedCheckpointError(
+            f"{path}: its model card {card_path(path).name} is missing and its SHA-256 {actual[:16]}... does not "
+            f"match the package's model card {card_file} ({expected[:16]}...) of the shipped {path.name}: the file "
+            "is corrupt or was edited (another network must not take a shipped network's name)")
     return card
+
+
+def claims_shipped_format(data: Any) -> bool:
+    """Whether loaded checkpoint data says it is a shipped state dict (``format`` at the top or in ``meta``)."""
+    if not isinstance(data, dict):
+        return False
+    meta = data.get("meta")
+    formats = [data.get("format"), meta.get("format") if isinstance(meta, dict) else None]
+    return any(isinstance(f, str) and f.startswith("hipose-bop shipped") for f in formats)
+
+
+def verify_claimed_shipped(path: str | Path, sha256: str) -> Path:
+    """A checkpoint whose ``format`` claims a shipped state dict, without a card of its own: its SHA-256
+    must be one of the package's shipped checkpoints; returns that card, else ShippedCheckpointError."""
+    cards = package_cards()
+    for card_file in cards.values():
+        if _read_card(card_file)[1] == sha256:
+            return card_file
+    known = ", ".join(f"{name} ({_read_card(c)[1][:16]}...)" for name, c in cards.items()) or "none"
+    raise ShippedCheckpointError(
+        f"{path}: claims to be a shipped network (its 'format' is a shipped state dict) but has no model card "
+        f"{card_path(path).name} and its SHA-256 {sha256[:16]}... is none of the package's shipped networks "
+        f"[{known}]: the file is corrupt or was edited (an exported network needs its card beside it)")
 
 
 def load_shipped_checkpoint(path: str | Path) -> ShippedCheckpoint:

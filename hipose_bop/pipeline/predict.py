@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import atomic_write, dumps_strict, load_json
-from hipose_bop.detections import Detection, DetectionSet
+from hipose_bop.detections import Detection, DetectionSet, box_has_pixel
 from hipose_bop.model.inputs import EmptyCropError, crop_inputs_to_network_dict, frame_to_crop_inputs
 from hipose_bop.model.loading import (
     PointIndexBuilder,
@@ -210,6 +210,12 @@ def predict_split(
     world_size > 1, its process group started) rank 0 returns all images, the others their share."""
     shard = shard or DistInfo()
     out_dir = Path(out_dir)
+    empty = [d for d in detections.detections if d.obj_id in networks and not box_has_pixel(d.bbox_xywh)]
+    if empty:  # load_run_detections drops them; a caller's own set is refused before anything is written
+        d = empty[0]
+        raise ValueError(f"{detections.source or 'detections'}: {len(empty)} detection(s) with a box under 1 px wide "
+                         f"or high, nothing to crop (first: image {d.scene_id}/{d.im_id} object {d.obj_id}, box "
+                         f"{d.bbox_xywh.tolist()}); read the file with load_detections(..., empty_boxes='drop')")
     fingerprint = _inputs_fingerprint(dataset, split, detections, networks, seed, device)
     if shard.is_main:
         _reset_if_stale(out_dir, fingerprint)

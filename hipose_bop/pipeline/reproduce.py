@@ -106,7 +106,7 @@ def run_inputs_hash(run: dict[str, Any], files: Iterable[Path]) -> str:
 
 def _dataset_files(dataset: BopDataset) -> list[Path]:
     files = [dataset.path / "dataset_info.json", dataset.models_dir("eval") / "models_info.json",
-             dataset.path / "test_targets_bop19.json"]
+             dataset.targets_path("test_targets_bop19.json")]
     codes = dataset.path / "models_codes"
     if codes.is_dir():
         files += sorted(codes.glob("*.npz"))

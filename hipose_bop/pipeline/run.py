@@ -3,19 +3,28 @@
 ``run(RunConfig(...))`` is what ``hipose-bop run`` calls. Every stage writes to ``out_dir`` and a
 rerun reuses what is there (predictions per image; scores are recomputed from the cached errors).
 ``run_summary.json`` records what the numbers depend on: the detections (source, file, SHA-256),
-the image set, each object's backbone weights (choice and SHA-256), checkpoint SHA-256 and
-checkpoint selection rule; CSV names carry the detections label (``oracle`` for GT boxes).
+the image set, each object's backbone weights (choice and SHA-256), checkpoint SHA-256 (and whether
+it was verified against a model card) and checkpoint selection rule; CSV names carry the detections
+label (``oracle`` for GT boxes).
+
+A detection file is read as the run needs it (:func:`load_run_detections`): a box under 1 px is
+dropped by the reader (one warning), and target images the file does not cover, detections of
+objects the dataset does not have and of images its split does not have are ONE warning with the
+counts (a missing target image scores 0: the AR would drop without a word).
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import atomic_write, dumps_strict, file_sha256
+from hipose_bop.data.io import BopFormatError, atomic_write, dumps_strict, file_sha256
 from hipose_bop.detections import (
+    Detection,
     DetectionSet,
     filter_detections,
     gt_info_to_detections,
@@ -31,7 +40,8 @@ from hipose_bop.pipeline.solve import result_csv_name, solve_images, write_resul
 from hipose_bop.pipeline.sources import ORACLE_ALIASES, default_detections_dir, resolve_detections
 from hipose_bop.solvers import expand_variant_names, objects_from_dataset
 
-__all__ = ["RunConfig", "RunSummary", "image_set_keys", "load_run_detections", "predict", "run", "run_label"]
+__all__ = ["RunConfig", "RunSummary", "image_set_keys", "load_run_detections", "predict", "predict_with_metadata",
+           "run", "run_label"]
 
 
 @dataclass(frozen=True)
@@ -87,6 +97,12 @@ class RunSummary:
     metadata: dict[str, Any] = field(default_factory=dict)
 
 
+
+def _has_estimates(csv_path: Path) -> bool:
+    """Whether a results CSV written by this run has a row below its header."""
+    with open(csv_path) as handle:
+        return bool(handle.readline()) and bool(handle.readline().strip())
+
 def image_set_keys(dataset: BopDataset, split: str, image_set: str) -> set[tuple[int, int]] | None:
     """(scene, im) of an image set; None for ``test_all`` (every image of the split)."""
     if image_set == "bop19":
@@ -94,6 +110,39 @@ def image_set_keys(dataset: BopDataset, split: str, image_set: str) -> set[tuple
     if image_set == "test_all":
         return None
     return set(read_keyframes(dataset.path / "keyframe.txt" if image_set == "keyframe" else image_set))
+
+
+def _first(dets: list[Detection], with_object: bool) -> str:
+    d = dets[0]
+    return f"scene {d.scene_id} image {d.im_id}" + (f" object {d.obj_id}" if with_object else "")
+
+
+def _warn_coverage(dataset: BopDataset, split: str, dets: DetectionSet, image_set: str,
+                   target_images: set[tuple[int, int]] | None) -> None:
+    """ONE warning when a detection file does not cover the run: target images without an entry (they
+    score 0), detections of objects the dataset does not have, of images its split does not have."""
+    try:
+        split_images = {(s, i) for s in dataset.scene_ids(split) for i in dataset.image_ids(split, s)}
+    except BopFormatError:
+        split_images = None  # no split to compare with: prediction names the missing folder
+    targets = target_images if target_images is not None else split_images or set()
+    missing = sorted(targets - set(dets.image_times_s))
+    obj_ids = set(dataset.params.obj_ids)
+    unknown_objects = [d for d in dets.detections if d.obj_id not in obj_ids]
+    unknown_images = [] if split_images is None else [d for d in dets.detections if d.image_key not in split_images]
+    parts = []
+    if missing:
+        parts.append(f"{len(missing)} of {len(targets)} target image(s) have no entry in the file (first: scene "
+                     f"{missing[0][0]} image {missing[0][1]}; their targets score 0)")
+    if unknown_objects:
+        parts.append(f"{len(unknown_objects)} detection(s) of object(s) the dataset does not have "
+                     f"(first: {_first(unknown_objects, True)}; ids {sorted(obj_ids)})")
+    if unknown_images:
+        parts.append(f"{len(unknown_images)} detection(s) of image(s) that split {split!r} does not have "
+                     f"(first: {_first(unknown_images, False)})")
+    if parts:
+        warnings.warn(f"{dets.source}: detections do not cover image set {image_set} of {dataset.name}/{split}: "
+                      + "; ".join(parts) + " (is it the detection file of this dataset?)", stacklevel=3)
 
 
 def load_run_detections(
@@ -111,7 +160,14 @@ def load_run_detections(
 ) -> DetectionSet:
     """Detections from a named source, a file or ``source="gt"`` (GT-oracle boxes from
     scene_gt_info, jittered with ``gt_jitter_seed``), filtered: image set (for ``bop19`` also the
-    target objects), [clip to the image,] score, top-k, instances."""
+    target objects), [clip to the image,] score, top-k, instances.
+
+    A file is read with its boxes under 1 px dropped (one warning naming the file and the first
+    record); when it does not cover the image set, or holds objects or images the dataset does not
+    have, ONE warning gives the counts. ``min_score`` must be finite (NaN would drop everything).
+    """
+    if min_score is not None and not math.isfinite(min_score):
+        raise ValueError(f"min_score must be a finite number (or None for no threshold), got {min_score!r}")
     targets = dataset.targets_bop19() if image_set == "bop19" else None
     wanted = image_set_keys(dataset, split, image_set)
     if source in ORACLE_ALIASES:
@@ -128,7 +184,8 @@ def load_run_detections(
         resolved = resolve_detections(dataset.name, source, detections_dir or default_detections_dir(dataset.root),
                                       digest=False)
         assert resolved.path is not None
-        dets = load_detections(resolved.path)
+        dets = load_detections(resolved.path, empty_boxes="drop")  # nothing to crop in a box under 1 px
+        _warn_coverage(dataset, split, dets, image_set, wanted)
     if wanted is not None and targets is None:
         dets = dets.with_detections([d for d in dets.detections if (d.scene_id, d.im_id) in wanted])
         dets.image_times_s = {k: v for k, v in dets.image_times_s.items() if k in wanted}
@@ -139,7 +196,8 @@ def load_run_detections(
 
 
 def _network_metadata(networks: dict[int, TrainedNetwork], checkpoints: Path) -> dict[str, Any]:
-    """Backbone weights, selection rule and training config name per object, from the checkpoints."""
+    """Backbone weights, selection rule and training config name per object, from the checkpoints; the
+    SHA-256 of every checkpoint file and whether it was verified against a model card."""
     files = [checkpoints] if checkpoints.is_file() else sorted(checkpoints.rglob("model_final.pt"))
     backbone: dict[str, Any] = {}
     selection: dict[str, str] = {}
@@ -149,7 +207,12 @@ def _network_metadata(networks: dict[int, TrainedNetwork], checkpoints: Path) ->
             "choice": str(meta.get("config", {}).get("model", {}).get("backbone_weights") or "none"),
             "sha256": None, "note": "checkpoint written before backbone weights were recorded"}
         selection[str(obj_id)] = str(meta.get("selection", "last"))
-    return {"checkpoints": {str(f): file_sha256(f) for f in files}, "backbone_weights": backbone,
+    loaded = {str(n.path): n for n in networks.values() if n.path is not None}
+    hashes = {str(f): loaded[str(f)].sha256 if str(f) in loaded and loaded[str(f)].sha256 else file_sha256(f)
+              for f in files}
+    verification = {str(f): loaded[str(f)].verification if str(f) in loaded
+                    else "not used: a later checkpoint serves each of its objects" for f in files}
+    return {"checkpoints": hashes, "checkpoint_verification": verification, "backbone_weights": backbone,
             "selection": selection}
 
 
@@ -173,6 +236,12 @@ def predict(config: RunConfig) -> tuple[BopDataset, str, list[ImagePredictions]]
     """The prediction stage of a run (resumable, sharded under torchrun)."""
     dataset, split, images, _ = _predict(config, shard_from_env())
     return dataset, split, images
+
+
+def predict_with_metadata(config: RunConfig) -> tuple[BopDataset, str, list[ImagePredictions], dict[str, Any]]:
+    """:func:`predict`, also returning the run metadata (detections, image set, checkpoint SHA-256 and
+    verification, backbone weights) that ``run`` writes into ``run_summary.json``."""
+    return _predict(config, shard_from_env())
 
 
 def _predict(config: RunConfig, shard: DistInfo) -> tuple[BopDataset, str, list[ImagePredictions], dict[str, Any]]:
@@ -221,14 +290,19 @@ def run(config: RunConfig) -> RunSummary:
     scene_ids = dataset.scene_ids(split)
     if config.evaluate and config.image_set == "bop19" and dataset.has_gt_info(split, scene_ids[0]):
         for variant, csv_path in summary.csv_paths.items():
+            if not _has_estimates(csv_path):  # the evaluation refuses an empty submission: say it, go on
+                warnings.warn(f"{csv_path}: solver {variant} gave no estimate; it is not scored", stacklevel=2)
+                continue
             scores = evaluate_bop19(csv_path, config.dataset_root, dataset=dataset.name, split=split,
                                     n_workers=config.n_workers,
                                     cache_dir=out_dir / "eval_cache", progress=config.progress)
             score_dir = out_dir / "scores" / csv_path.stem
             write_scores(scores, score_dir)
             summary.scores[variant] = scores.bop_json()
-    if config.evaluate and dataset.scene_file(split, scene_ids[0], "scene_gt").is_file():
+    if config.evaluate and dataset.has_scene_json(split, scene_ids[0], "scene_gt"):
         for variant, csv_path in summary.csv_paths.items():
+            if not _has_estimates(csv_path):
+                continue
             lit = evaluate_literature(csv_path, config.dataset_root, dataset.name, split, progress=False,
                                       image_set=config.image_set, min_score=config.min_score)
             summary.literature[variant] = {

@@ -297,7 +297,7 @@ def simulate_dataset_predictions(
     removing instances does not change the others. Objects missing from ``sim_objects`` are skipped.
     """
     wanted: dict[tuple[int, int], set[int]] | None = None
-    target_file = dataset.path / "test_targets_bop19.json"
+    target_file = dataset.targets_path("test_targets_bop19.json")
     if use_targets and target_file.is_file():
         wanted = {}
         for target in dataset.targets_bop19():

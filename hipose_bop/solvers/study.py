@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 from numpy.typing import NDArray
 
+from hipose_bop.data.io import load_json
 from hipose_bop.solvers.compare import SolverComparison, compare_solvers
 from hipose_bop.solvers.prediction import Prediction, load_predictions
 from hipose_bop.solvers.variants import SolverObject, expand_variant_names
@@ -39,6 +40,7 @@ __all__ = [
     "SolverStudy",
     "load_prediction_dir",
     "attach_gt",
+    "load_study_predictions",
     "bootstrap_mean_ci",
     "paired_difference_ci",
     "run_solver_study",
@@ -144,6 +146,48 @@ def attach_gt(predictions: Sequence[Prediction], dataset, split: str, min_iou: f
         if best is not None:
             out.append(replace(p, R_gt=np.asarray(best.R, dtype=np.float64), t_gt_mm=np.asarray(best.t_mm, np.float64)))
     return out
+
+
+def _recorded_inputs(path: Path) -> Path | None:
+    """The ``inputs.json`` that ``hipose-bop predict`` writes beside its records, if any."""
+    folder = path.parent if path.is_file() else (path / "predictions" if (path / "predictions").is_dir() else path)
+    stamp = folder / "inputs.json"
+    return stamp if stamp.is_file() else None
+
+
+def _split_folder(dataset, split: str) -> str:
+    """The folder a split name reads (``test`` is ``test_primesense`` for T-LESS), to compare two names."""
+    return str(dataset.resolve_split(*dataset.split_and_type(split)))
+
+
+def load_study_predictions(path: str | Path, dataset, split: str, min_iou: float = 0.3) -> list[Prediction]:
+    """The records of a prediction folder or file with their GT attached from ``split`` of ``dataset``
+    (:func:`attach_gt`), refusing what would make the study silently wrong: records that ``predict``
+    made on another split (its ``inputs.json`` names the split; another split has other GT under the
+    same ids), and records none of which matches a GT instance of the split. Records that match none
+    while others do are left out with a warning giving their count.
+
+    ``dataset`` is a ``hipose_bop.data.BopDataset``."""
+    path = Path(path)
+    predictions = load_prediction_dir(path)
+    stamp = _recorded_inputs(path)
+    if stamp is not None:
+        recorded = load_json(stamp)
+        made_on = recorded.get("split") if isinstance(recorded, dict) else None
+        if isinstance(made_on, str) and _split_folder(dataset, made_on) != _split_folder(dataset, split):
+            raise ValueError(f"{stamp}: the predictions were made on split '{made_on}' but split '{split}' was "
+                             f"asked for (--split / --fit-split); their GT would come from other images")
+    matched = attach_gt(predictions, dataset, split, min_iou)
+    images = {(p.scene_id, p.im_id) for p in predictions}
+    if not matched:
+        raise ValueError(f"{path}: none of the {len(predictions)} predictions (on {len(images)} image(s)) matches "
+                         f"a GT instance of {dataset.path} split '{split}' (a GT box of its object with IoU >= "
+                         f"{min_iou}); check --dataset and --split")
+    if len(matched) < len(predictions):
+        warnings.warn(f"{path}: {len(predictions) - len(matched)} of {len(predictions)} predictions match no GT "
+                      f"instance of split '{split}' (a GT box of their object with IoU >= {min_iou}) and are left "
+                      "out of the study", stacklevel=2)
+    return matched
 
 
 def _resample_indices(n: int, n_boot: int, seed: int) -> NDArray[np.int64]:

@@ -5,7 +5,8 @@ MSSD / diameter < the middle MSSD threshold and under MSPD when MSPD * 640 / W <
 threshold; "middle" is the lower median of the grid, ``ths[(n - 1) // 2]``, i.e. 0.25 (of the
 diameter) and 25 px for the BOP'19 grids 0.05..0.5 and 5..50 px. Each estimate is compared with the GT
 instance of its object that has the lowest MSSD in the error tables (the same rows the evaluation
-scores); an estimate with no GT of its object is wrong under both.
+scores); an estimate whose object has no GT in the image is drawn too, wrong under both, its errors
+n/a (infinite; ``null`` in the JSON, "no GT" in the gallery) and counted.
 
 Each picture is three panels side by side, each W x H: the RGB image with the GT silhouettes'
 contours (cyan), the RGB image with the estimates' contours coloured by correctness (green: both,
@@ -13,10 +14,16 @@ yellow: MSSD only, magenta: MSPD only, red: neither), and the depth of the rende
 the sensor depth (blue: estimate in front, red: behind, clipped at +-depth_range_mm; grey where no
 estimate is rendered, dark where the sensor has no depth). Contours are the inner band of the
 silhouette rendered alone (not occluded), drawn with exact colours (no blending).
+
+The whole output folder (``index.html``, ``images/``, ``errors/``) is built in a stage folder beside
+it and swapped in whole (:func:`hipose_bop.atomic.atomic_folder`): a run that fails part-way leaves
+the previous gallery as it was, complete. Because the folder is replaced, an output folder that
+holds anything but a gallery is refused.
 """
 
 from __future__ import annotations
 
+import glob
 import html
 import json
 import math
@@ -31,6 +38,7 @@ from matplotlib import colormaps
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from hipose_bop.atomic import atomic_folder, remove_stale_temps
 from hipose_bop.data import BopDataset, atomic_write
 from hipose_bop.data.io import save_png_atomic
 from hipose_bop.eval.bop19 import Bop19Config, ErrorTables, compute_error_tables, mspd_scale
@@ -146,7 +154,11 @@ def _finite(value: float) -> float:
 
 def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
                    config: VisualizeConfig | None = None) -> list[EstimateView]:
-    """The scored estimates (rows of ``tables.errors``) with their closest GT and correctness flags.
+    """The scored estimates (rows of ``tables.errors``) with their closest GT and correctness flags,
+    and, wrong under both with infinite errors and ``gt_id`` None, every estimate of a target image
+    (an image of ``tables.gts``) whose object has no GT in that image (the evaluation has no row for
+    it). Estimates the evaluation ignores otherwise (an unknown object, an image without targets,
+    beyond a target's ``inst_count``) are not shown.
 
     estimates: the results file's estimates in file order (``est_id`` indexes them within their
     (scene, im, obj) group, as the evaluation engine numbers them).
@@ -176,6 +188,29 @@ def estimate_views(tables: ErrorTables, estimates: Sequence[PoseEstimate],
                 mssd_rel=mssd_rel, mspd_px=float(row["mspd_px"]), mspd_norm_px=mspd_norm,
                 mssd_correct=bool(mssd_rel < cfg.mssd_th), mspd_correct=bool(mspd_norm < cfg.mspd_th_px),
                 error=max(mssd_rel / cfg.mssd_th, mspd_norm / cfg.mspd_th_px),
+                R=np.asarray(est.R, dtype=np.float64), t_mm=np.asarray(est.t_mm, dtype=np.float64)))
+    views.extend(_views_without_gt(tables, groups, diameters, cfg))
+    return sorted(views, key=lambda v: (v.scene_id, v.im_id, v.obj_id, v.est_id))
+
+
+def _views_without_gt(tables: ErrorTables, groups: dict[tuple[int, int, int], list[PoseEstimate]],
+                      diameters: dict[int, float], cfg: VisualizeConfig) -> list[EstimateView]:
+    """Estimates of a target image whose object (one with a model) has no GT there: wrong, errors inf."""
+    gts = tables.gts
+    images = {(int(s), int(i)) for s, i in zip(gts["scene_id"], gts["im_id"], strict=True)}
+    with_gt = {(int(s), int(i), int(o)) for s, i, o in zip(gts["scene_id"], gts["im_id"], gts["obj_id"], strict=True)}
+    known = {int(o) for o in tables.meta.get("obj_ids", diameters)} & set(diameters)
+    views = []
+    for (scene_id, im_id, obj_id), ests in groups.items():
+        if (scene_id, im_id) not in images or (scene_id, im_id, obj_id) in with_gt or obj_id not in known:
+            continue
+        if cfg.obj_ids is not None and obj_id not in cfg.obj_ids:
+            continue
+        for est_id, est in enumerate(ests):
+            views.append(EstimateView(
+                scene_id=scene_id, im_id=im_id, obj_id=obj_id, est_id=est_id, score=float(est.score), gt_id=None,
+                mssd_mm=math.inf, mssd_rel=math.inf, mspd_px=math.inf, mspd_norm_px=math.inf,
+                mssd_correct=False, mspd_correct=False, error=math.inf,
                 R=np.asarray(est.R, dtype=np.float64), t_mm=np.asarray(est.t_mm, dtype=np.float64)))
     return views
 
@@ -312,6 +347,10 @@ def _fmt(value: float | None, digits: int) -> str:
 def _row_html(row: ImageView) -> str:
     lines = []
     for e in sorted(row.estimates, key=lambda e: -e.score):
+        if e.gt_id is None:
+            lines.append(f'<span class="{e.status}">obj {e.obj_id} (score {e.score:.3f}): no GT of this object in '
+                         f"the image (MSSD/d and MSPD n/a), {e.status}</span>")
+            continue
         lines.append(f'<span class="{e.status}">obj {e.obj_id} (score {e.score:.3f}): MSSD/d {_fmt(e.mssd_rel, 3)}, '
                      f"MSPD {_fmt(e.mspd_norm_px, 1)} px, {e.status}</span>")
     href = html.escape(row.errors_path)
@@ -344,6 +383,28 @@ def _write_gallery(out: Path, rows: Sequence[ImageView], cfg: VisualizeConfig, t
     return path
 
 
+_GALLERY_ENTRIES = frozenset({"index.html", "images", "errors"})
+
+
+def _gallery_folder(out_dir: str | os.PathLike[str]) -> Path:
+    """The folder the gallery replaces: absent, empty, or a gallery (only ``index.html``, ``images/``,
+    ``errors/``); anything else is refused (a ValueError naming the folder) so that the swap never takes
+    other files with it. A symlink is followed (the gallery replaces the folder it points to)."""
+    out = Path(out_dir)
+    if out.is_symlink():
+        out = out.resolve()
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: is not a folder; expected a new, empty or gallery folder for the gallery")
+    if out.is_dir():
+        names = {p.name for p in out.iterdir()}
+        foreign = sorted(names - _GALLERY_ENTRIES)
+        if foreign or (names and "index.html" not in names):
+            what = f"it holds {foreign[0]!r}" if foreign else "it holds no index.html"
+            raise ValueError(f"{out}: is not a gallery written by visualize ({what}); the gallery replaces the "
+                             "whole folder, so give a new or empty folder, or the folder of an earlier gallery")
+    return out
+
+
 def visualize_results(
     results_csv: str | os.PathLike[str],
     dataset_root: str | os.PathLike[str],
@@ -360,13 +421,16 @@ def visualize_results(
 
     The errors come from the BOP'19 engine (``compute_error_tables``, or ``tables`` if already
     computed); pictures go to ``out_dir/images/<scene>_<im>.png`` and the error numbers of each row to
-    ``out_dir/errors/<scene>_<im>.json``. Returns the gallery path and its rows.
+    ``out_dir/errors/<scene>_<im>.json``. The folder is built beside ``out_dir`` and swapped in whole
+    when everything is written (a failure leaves an earlier gallery untouched); ``out_dir`` must be
+    absent, empty or an earlier gallery. Returns the gallery path and its rows.
     """
     from hipose_bop.render import Renderer  # lazy: the OpenGL/EGL stack loads only where something is rendered
 
     cfg = config or VisualizeConfig()
     results_csv = Path(results_csv)
-    out = Path(out_dir)
+    out = _gallery_folder(out_dir)
+    remove_stale_temps(out.parent, glob.escape(out.name))  # stages of killed runs
     if tables is None:
         tables = compute_error_tables(results_csv, dataset_root, dataset=dataset, split=split, n_workers=n_workers,
                                       cache_dir=cache_dir, progress=progress)
@@ -375,32 +439,40 @@ def visualize_results(
     rows = _select_images(estimate_views(tables, load_bop19_csv(results_csv), cfg), cfg)
     width, height = (int(v) for v in ds.params.im_size)
     needed = sorted({e.obj_id for r in rows for e in r.estimates})
-    renderer = Renderer(width, height)
-    try:
-        for obj_id in needed:
-            mesh = ds.load_model(obj_id, "eval")
-            renderer.add_object(obj_id, mesh.vertices_mm, mesh.faces)
-        for row in rows:
-            camera = ds.camera(split, row.scene_id, row.im_id)
-            shown = {e.obj_id for e in row.estimates}
-            gts = [(g.obj_id, g.R, g.t_mm) for g in ds.gt(split, row.scene_id, row.im_id) if g.obj_id in shown]
-            rgb = ds.rgb(split, row.scene_id, row.im_id)
-            depth_mm = ds.depth_mm(split, row.scene_id, row.im_id)
-            picture = render_image_panels(renderer, rgb, depth_mm, camera.K, gts, row.estimates, cfg)
-            row.image_path = f"images/{row.key}.png"
-            row.errors_path = f"errors/{row.key}.json"
-            save_png_atomic(out / row.image_path, picture)
-            record = {"scene_id": row.scene_id, "im_id": row.im_id, "dataset": dataset, "split": split,
-                      "thresholds": {"mssd_rel": cfg.mssd_th, "mspd_px_at_640": cfg.mspd_th_px},
-                      "gt": [{"gt_id": i, "obj_id": g.obj_id}
-                             for i, g in enumerate(ds.gt(split, row.scene_id, row.im_id)) if g.obj_id in shown],
-                      "estimates": [e.to_json() for e in row.estimates]}
-            with atomic_write(out / row.errors_path) as handle:
-                json.dump(record, handle, indent=1, allow_nan=False)
-    finally:
-        renderer.close()
     try:
         title = f"{parse_result_filename(results_csv).method} on {dataset}/{split}"
     except ValueError:
         title = f"{results_csv.name} on {dataset}/{split}"
-    return _write_gallery(out, rows, cfg, title), rows
+    with atomic_folder(out) as stage:
+        renderer = Renderer(width, height)
+        try:
+            for obj_id in needed:
+                mesh = ds.load_model(obj_id, "eval")
+                renderer.add_object(obj_id, mesh.vertices_mm, mesh.faces)
+            for row in rows:
+                _write_row(stage, row, renderer, ds, dataset, split, cfg)
+        finally:
+            renderer.close()
+        _write_gallery(stage, rows, cfg, title)
+    return out / "index.html", rows
+
+
+def _write_row(stage: Path, row: ImageView, renderer: Any, ds: BopDataset, dataset: str, split: str,
+               cfg: VisualizeConfig) -> None:
+    """The picture and the error numbers of one gallery row, into the stage folder."""
+    camera = ds.camera(split, row.scene_id, row.im_id)
+    shown = {e.obj_id for e in row.estimates}
+    all_gts = ds.gt(split, row.scene_id, row.im_id)
+    gts = [(g.obj_id, g.R, g.t_mm) for g in all_gts if g.obj_id in shown]
+    rgb = ds.rgb(split, row.scene_id, row.im_id)
+    depth_mm = ds.depth_mm(split, row.scene_id, row.im_id)
+    picture = render_image_panels(renderer, rgb, depth_mm, camera.K, gts, row.estimates, cfg)
+    row.image_path = f"images/{row.key}.png"
+    row.errors_path = f"errors/{row.key}.json"
+    save_png_atomic(stage / row.image_path, picture)
+    record = {"scene_id": row.scene_id, "im_id": row.im_id, "dataset": dataset, "split": split,
+              "thresholds": {"mssd_rel": cfg.mssd_th, "mspd_px_at_640": cfg.mspd_th_px},
+              "gt": [{"gt_id": i, "obj_id": g.obj_id} for i, g in enumerate(all_gts) if g.obj_id in shown],
+              "estimates": [e.to_json() for e in row.estimates]}
+    with atomic_write(stage / row.errors_path) as handle:
+        json.dump(record, handle, indent=1, allow_nan=False)

@@ -294,3 +294,26 @@ def test_vsd_with_the_real_renderer_on_the_lmo_frame(lmo_frame_root) -> None:
     near = np.array(vsd(gt.R, gt.t_mm + [0, 0, 10.0], gt.R, gt.t_mm, depth, cam.K, 15.0, taus, True, d, r, 5))
     assert 0.0 < near[0] <= 1.0 and near[-1] < near[0]
     assert cus(gt.R, gt.t_mm, gt.R, gt.t_mm, cam.K, r, 5) == 0.0
+
+
+@pytest.mark.parametrize("n_syms", [1, 3])
+def test_mspd_compiled_pass_equals_the_pruned_numpy_levels(monkeypatch: pytest.MonkeyPatch, n_syms: int) -> None:
+    """With few symmetries MSPD takes one compiled pass over every vertex; it gives the numpy levels'
+    value (to float rounding), NaN included."""
+    from scipy.spatial.transform import Rotation
+
+    from hipose_bop.metrics import pose_error as pe
+
+    rng = np.random.default_rng(7)
+    model = pe.as_point_model(rng.normal(size=(2000, 3)) * 40.0)
+    K = np.array([[600.0, 0.0, 320.0], [0.0, 610.0, 240.0], [0.0, 0.0, 1.0]])
+    syms = [{"R": Rotation.from_rotvec([0.0, 0.0, 2 * np.pi * k / n_syms]).as_matrix(), "t": np.zeros((3, 1))}
+            for k in range(n_syms)]
+    for seed in range(10):
+        R_e, R_g = Rotation.random(2, random_state=seed).as_matrix()
+        t_e, t_g = np.array([0.0, 0.0, 700.0]) + rng.normal(size=(2, 3)) * 30.0
+        fast = pe.mspd(R_e, t_e, R_g, t_g, K, model, syms)
+        monkeypatch.setattr(pe, "_MSPD_DIRECT_MAX_SYMS", -1)
+        slow = pe.mspd(R_e, t_e, R_g, t_g, K, model, syms)
+        monkeypatch.setattr(pe, "_MSPD_DIRECT_MAX_SYMS", 4)
+        assert fast == pytest.approx(slow, abs=1e-9)
