@@ -32,6 +32,9 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from toolkit_side_by_side import ours_evaluate  # noqa: E402
+
 from hipose_bop.atomic import write_text_atomic  # noqa: E402
 from hipose_bop.data.io import dumps_strict  # noqa: E402
 from hipose_bop.synth.miniature import write_miniature, write_perturbed_results  # noqa: E402
@@ -76,22 +79,6 @@ def toolkit_bop24(toolkit: Path, venv: Path, datasets_root: Path, csv: Path, wor
     return wall, json.loads((eval_dir / csv.stem / "scores_bop24.json").read_text())
 
 
-def ours_bop24(datasets_root: Path, csv: Path, workers: int | None, work: Path,
-               numba_cache: Path) -> tuple[float, dict[str, float]]:
-    out = work / f"ours_{time.monotonic_ns()}"
-    cmd = [sys.executable, "-m", "hipose_bop", "evaluate", "--task", "bop24", str(csv),
-           "--datasets-root", str(datasets_root), "--out", str(out), "--quiet"]
-    if workers is not None:
-        cmd += ["--workers", str(workers)]
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(numba_cache)}
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if proc.returncode != 0:
-        raise SystemExit(f"hipose-bop evaluate failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    return wall, json.loads((out / "scores_bop24.json").read_text())
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bop-toolkit", required=True, type=Path)
@@ -121,7 +108,7 @@ def main() -> int:
         for label, workers in ((f"ours --workers {args.workers}, first run (empty numba cache)", args.workers),
                                (f"ours --workers {args.workers}, warm", args.workers),
                                ("ours automatic workers, warm", None)):
-            wall, scores = ours_bop24(root, csv, workers, work, numba)
+            wall, scores = ours_evaluate("bop24", csv, root, workers, work, numba_cache=numba)
             diff = max(abs(float(scores[k]) - float(v)) for k, v in tk_scores.items())
             if diff > 1e-6:
                 print(f"WARNING {label}: scores differ from the toolkit's by {diff:.3g}")
