@@ -154,6 +154,9 @@ def rotation_problem(R: NDArray[np.float64], tolerance: float = ROTATION_TOLERAN
     return None
 
 
+_ID_LIMIT = 2**63
+
+
 def _parse_row(
     path: str, line_no: int, line: str, allow_non_rotation: bool = False
 ) -> tuple[PoseEstimate | None, list[Problem]]:
@@ -169,11 +172,11 @@ def _parse_row(
     for name, text in zip(("scene_id", "im_id", "obj_id"), elems[:3]):
         try:
             value = int(text)
-            if value < 0:
+            if not 0 <= value < _ID_LIMIT:  # ids go into int64 arrays (the toolkit's numpy tables too)
                 raise ValueError
             ids.append(value)
-        except ValueError:
-            problems.append(Problem(path, line_no, name, text, "expected a non-negative integer"))
+        except ValueError:  # also Python's limit on integer-string length
+            problems.append(Problem(path, line_no, name, text[:80], "expected a non-negative integer below 2^63"))
     try:
         score = float(elems[3])
         if not np.isfinite(score):

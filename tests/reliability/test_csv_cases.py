@@ -99,3 +99,17 @@ def test_directory_as_csv(tmp_path: Path, lmo_root: Path, cli: Callable[..., Cli
     merged = cli("merge-results", folder, "-o", tmp_path / "m_lmo-test.csv")
     assert merged.rc == 2 and str(folder) in merged.err and "Traceback" not in merged.err
     assert changed(before, snapshot(tmp_path)) == []
+
+
+@pytest.mark.parametrize("scene_id", ["10" * 20, "9223372036854775808", "1" * 5000])
+def test_ids_beyond_int64_are_refused_naming_the_line(tmp_path: Path, scene_id: str) -> None:
+    """An id of 2^63 or more (it went into int64 arrays and ended in an OverflowError traceback), or one
+    past Python's integer-string limit, is a problem of its line."""
+    from hipose_bop.results import validate_bop19_csv
+
+    csv = tmp_path / "m_lmo-test.csv"
+    csv.write_text("scene_id,im_id,obj_id,score,R,t,time\n"
+                   f"{scene_id},3,5,0.9,1 0 0 0 1 0 0 0 1,0 0 500,0.1\n")
+    problems = validate_bop19_csv(csv)
+    assert [(p.line, p.field) for p in problems if p.severity == "error"] == [(2, "scene_id")]
+    assert "below 2^63" in problems[0].message and len(problems[0].value) <= 80
