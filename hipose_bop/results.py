@@ -176,7 +176,7 @@ def _parse_row(
                 raise ValueError
             ids.append(value)
         except ValueError:  # also Python's limit on integer-string length
-            problems.append(Problem(path, line_no, name, text[:80], "expected a non-negative integer below 2^63"))
+            problems.append(Problem(path, line_no, name, text, "expected a non-negative integer below 2^63"))
     try:
         score = float(elems[3])
         if not np.isfinite(score):

@@ -112,4 +112,4 @@ def test_ids_beyond_int64_are_refused_naming_the_line(tmp_path: Path, scene_id: 
                    f"{scene_id},3,5,0.9,1 0 0 0 1 0 0 0 1,0 0 500,0.1\n")
     problems = validate_bop19_csv(csv)
     assert [(p.line, p.field) for p in problems if p.severity == "error"] == [(2, "scene_id")]
-    assert "below 2^63" in problems[0].message and len(problems[0].value) <= 80
+    assert "below 2^63" in problems[0].message  # the CLI boundary cuts the echoed value
