@@ -33,6 +33,7 @@ once-per-scene check.
 
 from __future__ import annotations
 
+import abc
 import json
 import os
 import re
@@ -427,7 +428,7 @@ class _Image:
     parts: dict[str, dict[str, Any]]
 
 
-class _KeyedStore:
+class _KeyedStore(abc.ABC):
     """What the imagewise and webdataset layouts share: an index key -> parts, built once."""
 
     layout = ""
@@ -446,16 +447,17 @@ class _KeyedStore:
         return _without_caches(self.__dict__)
 
     # -- what a layout provides
+    @abc.abstractmethod
     def _entries(self) -> Iterable[tuple[str, Any]]:
         """(file or member name, locator) of every file of the split."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def _ref(self, name: str, loc: Any) -> ImageRef:
-        raise NotImplementedError
+        """The reference of one file or member."""
 
+    @abc.abstractmethod
     def _container(self, scene_id: int, im_id: int | None = None) -> str:
         """What a message names as the container of the scene's (or image's) files."""
-        raise NotImplementedError
 
     # -- the index
     def _images(self) -> dict[int, dict[int, _Image]]:

@@ -622,8 +622,11 @@ def mspd_scale(meta: dict[str, Any], scene_ids: Any) -> NDArray[np.float64]:
     widths = meta.get("im_widths") or {}
     if not widths:
         return np.full(len(scenes), 640.0 / float(meta["im_width"]))
-    by_scene = {int(k): float(v) for k, v in widths.items()}
-    return np.array([640.0 / by_scene.get(int(s), float(meta["im_width"])) for s in scenes], dtype=np.float64)
+    items = sorted((int(k), 640.0 / float(v)) for k, v in widths.items())  # one per scene, not per row
+    known = np.array([k for k, _ in items], dtype=np.int64)
+    factor = np.array([f for _, f in items], dtype=np.float64)
+    pos = np.clip(np.searchsorted(known, scenes), 0, len(known) - 1)  # vectorised lookup: one per row
+    return np.where(known[pos] == scenes, factor[pos], 640.0 / float(meta["im_width"]))
 
 
 def compute_error_tables(
