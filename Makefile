@@ -11,13 +11,19 @@ export PYOPENGL_PLATFORM ?= egl
 export HF_HUB_OFFLINE ?= 1
 export PYTHONUNBUFFERED ?= 1
 
-.PHONY: install test test-slow lint demo demo-data reproduce-tables bench clean-demo
+.PHONY: install lock test test-slow lint demo demo-data reproduce-tables bench clean-demo
 
-$(STAMP): pyproject.toml scripts/setup_env.sh
+# constraints.txt pins every package (docs/install.md §2.1): a changed pin reinstalls.
+$(STAMP): pyproject.toml constraints.txt scripts/setup_env.sh
 	bash scripts/setup_env.sh $(VENV)
 	@touch $@
 
 install: $(STAMP)
+
+## Re-resolve pyproject.toml's version ranges in a fresh environment and rewrite constraints.txt
+## (then `make test` reinstalls with the new pins and checks them).
+lock:
+	bash scripts/refresh_constraints.sh
 
 ## Tests: the default suite (slow end-to-end checks excluded, one real end-to-end smoke test included)
 test: install
@@ -40,10 +46,13 @@ demo-data: install
 
 ## Every table and figure of the paper into reports/ (demo mode unless real data is configured).
 reproduce-tables: install
-	$(CLI) reproduce-tables --runs benchmarks/runs.yaml --datasets-root $(DATASETS) --results $(RESULTS) --reports $(REPORTS)
+	$(CLI) reproduce-tables --runs hipose_bop/configs/runs.yaml --datasets-root $(DATASETS) --results $(RESULTS) --reports $(REPORTS)
 
+## Benchmarks run as modules of the benchmarks/ package, from the repository root (benchmarks/README.md).
 bench: install
-	@for script in benchmarks/bench_*.py; do echo "== $$script"; $(PY) $$script || exit 1; done
+	@for script in benchmarks/bench_*.py; do module=$$(basename $$script .py); \
+		case $$module in bench_training_study) continue;; esac; \
+		echo "== benchmarks.$$module"; $(PY) -m benchmarks.$$module || exit 1; done
 
 clean-demo:
 	rm -rf $(DATASETS)/demo $(RESULTS)/demo

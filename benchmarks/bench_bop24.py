@@ -7,7 +7,7 @@ empty numba cache ("first run after install") and again ("warm"), each with a fr
 once with automatic workers. Score differences above 1e-6 are reported. Prints a table, writes
 ``reports/bench_bop24.json``.
 
-Usage: ``.venv/bin/python benchmarks/bench_bop24.py --bop-toolkit /work/oracle/bop_toolkit
+Usage: ``.venv/bin/python -m benchmarks.bench_bop24 --bop-toolkit /work/oracle/bop_toolkit
 --venv /work/oracle/venv [--quick] [--workers 2] [--images 100]``.
 """
 
@@ -20,13 +20,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toolkit_side_by_side import (  # noqa: E402
+from benchmarks.toolkit_side_by_side import (  # noqa: E402
     REPO,
     Toolkit,
     demo_dataset,
@@ -34,7 +32,6 @@ from toolkit_side_by_side import (  # noqa: E402
     ours_evaluate,
     perturbed_submission,
 )
-
 from hipose_bop.data.io import atomic_write, dumps_strict  # noqa: E402
 
 

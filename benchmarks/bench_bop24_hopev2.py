@@ -11,7 +11,7 @@ fresh processes; ours with an empty numba cache ("first run after install"), aga
 automatic workers, each with a fresh error cache. Score differences above 1e-6 are reported. Prints a
 table, writes ``reports/bench_bop24_hopev2.json``.
 
-Usage: ``.venv/bin/python benchmarks/bench_bop24_hopev2.py --bop-toolkit PATH --venv PATH [--images 40]
+Usage: ``.venv/bin/python -m benchmarks.bench_bop24_hopev2 --bop-toolkit PATH --venv PATH [--images 40]
 [--workers 2]`` (PATH: a checkout of github.com/thodan/bop_toolkit and its venv with numpy < 2).
 """
 
@@ -27,14 +27,11 @@ import json  # noqa: E402
 import platform  # noqa: E402
 import shutil  # noqa: E402
 import subprocess  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toolkit_side_by_side import ours_evaluate  # noqa: E402
-
+from benchmarks.toolkit_side_by_side import ours_evaluate  # noqa: E402
 from hipose_bop.atomic import write_text_atomic  # noqa: E402
 from hipose_bop.data.io import dumps_strict  # noqa: E402
 from hipose_bop.synth.miniature import write_miniature, write_perturbed_results  # noqa: E402

@@ -1,7 +1,7 @@
 """Build time of the embedded demo dataset (default preset unless told otherwise) and of its validation.
 
 Prints a table and writes reports/bench_demo_dataset.json (atomically).
-Usage: ``python benchmarks/bench_demo_dataset.py [--preset default] [--keep DIR]``.
+Usage: ``python -m benchmarks.bench_demo_dataset [--preset default] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -10,15 +10,14 @@ import argparse
 import json
 import os
 import platform
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.synth import DemoConfig, generate_demo_dataset, validate_demo_dataset  # noqa: E402
 
@@ -50,6 +49,7 @@ def main() -> int:
         "s_per_image": round(t_build / max(n_train + config.n_test_images, 1), 3),
         "size_mb": round(size / 1e6, 2), "problems": len(problems),
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "environment": environment(),
     }
     print("| preset | images (train+test) | build s | s/image | validate s | size MB | problems |")
     print("|---|---|---|---|---|---|---|")

@@ -5,7 +5,7 @@ upsampled can (91,330 vertices) and on exactly 2^16 of its vertices, face labels
 points, npz save/load (with its consistency check), the region tables of every level
 (``hipose_bop.encoding.regions.build_region_tables``, when present) and one 640x480 code image.
 Prints a table and writes reports/bench_encoding.json (atomically).
-Usage: ``python benchmarks/bench_encoding.py [--repeats 3]``.
+Usage: ``python -m benchmarks.bench_encoding [--repeats 3]``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,6 @@ import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -30,8 +29,8 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.data import BopDataset  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.encoding import (  # noqa: E402
@@ -44,7 +43,7 @@ from hipose_bop.encoding import (  # noqa: E402
     vertices_to_codes,
 )
 
-ROOT = REPO / "tests/data/lmo_real_frame"
+ROOT = REPO / "tests/fixtures/lmo_real_frame"
 
 
 def _timed(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
@@ -117,8 +116,9 @@ def main() -> int:
         "benchmark": "bench_encoding",
         "machine": {"platform": platform.platform(), "python": platform.python_version(),
                     "cpu_count": os.cpu_count(), "threads": os.environ.get("OMP_NUM_THREADS")},
+        "environment": environment(),
         "repeats": args.repeats,
-        "model": "LM-O obj 5 (can), tests/data/lmo_real_frame",
+        "model": "LM-O obj 5 (can), tests/fixtures/lmo_real_frame",
         "rows": [{"step": n, "seconds": (None if np.isnan(s) else round(s, 4)), "note": note} for n, s, note in rows],
     }
     out = Path(args.out)

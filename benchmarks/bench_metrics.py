@@ -3,7 +3,7 @@
 Setup as docs/bop_rules.md §13.1: a 16-gon prism of about 30k vertices (diameter ~120 mm), LM-O K, 640x480,
 pose 700 mm away, estimate 5 deg and (3, -2, 6) mm off; symmetries 16 (discrete), 315 (continuous axis)
 and 630 (continuous + flip). One thread (BLAS / torch limited to 1). Median and min over repeated calls.
-Usage: ``python benchmarks/bench_metrics.py [--repeats 20] [--out reports/bench_metrics.json]``.
+Usage: ``python -m benchmarks.bench_metrics [--repeats 20] [--out reports/bench_metrics.json]``.
 """
 
 from __future__ import annotations
@@ -23,9 +23,9 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
-from common import prism_mesh  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
+from benchmarks.common import environment, prism_mesh  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.geometry import axis_angle_to_matrix  # noqa: E402
 from hipose_bop.metrics import PointModel, add, adi, get_symmetry_transformations, mspd, mssd, re, te  # noqa: E402
@@ -91,8 +91,8 @@ def run(repeats: int) -> dict[str, object]:
         rows[f"mssd_{n}"] = time_call(lambda s=s: mssd(R_e, t_e, R_g, t_g, model, s), repeats)
         rows[f"mspd_{n}"] = time_call(lambda s=s: mspd(R_e, t_e, R_g, t_g, K, model, s), repeats)
     # A real, curved model: the LM-O can plus face centroids (~30k points, ~1.8k hull vertices).
-    can = trimesh.load(Path(__file__).resolve().parents[1] / "tests/data/lmo_real_frame/lmo/models_eval/obj_000005.ply",
-                       process=False)
+    can = trimesh.load(Path(__file__).resolve().parents[1] / "tests/fixtures/lmo_real_frame/lmo/models_eval"
+                       / "obj_000005.ply", process=False)
     can_pts = np.concatenate([np.asarray(can.vertices, float), np.asarray(can.triangles_center, float)[:8000]])
     can_model = PointModel.from_points(can_pts)
     rows["mssd_630_can30k"] = time_call(lambda: mssd(R_e, t_e, R_g, t_g, can_model, syms[630]), repeats)
@@ -166,7 +166,7 @@ def run(repeats: int) -> dict[str, object]:
         from hipose_bop.eval import evaluate_bop19
         from hipose_bop.results import load_bop19_csv, save_bop19_csv_atomic
 
-        data = Path(__file__).resolve().parents[1] / "tests" / "data"
+        data = Path(__file__).resolve().parents[1] / "tests" / "fixtures"
         ests = [e for e in load_bop19_csv(data / "lmo_test_gt_bop19.csv") if (e.scene_id, e.im_id) == (2, 3)]
         with tempfile.TemporaryDirectory() as tmp:
             csv = save_bop19_csv_atomic(Path(tmp) / "gt_lmo-test.csv", ests)
@@ -198,7 +198,7 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "reports" / "bench_metrics.json"))
     args = parser.parse_args()
-    result = run(args.repeats)
+    result = {**run(args.repeats), "environment": environment()}
     print(f"model: {result['model']}")
     print(f"{'call':32s} {'median ms':>10s} {'min ms':>9s} {'target':>8s} {'bop ms':>8s}  ok")
     for row in result["rows"]:

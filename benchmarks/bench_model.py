@@ -11,7 +11,7 @@ Measures, each in a fresh subprocess (so the peak RSS belongs to one configurati
 
 Prints a table and writes ``reports/bench_model.json`` atomically. Usage::
 
-    .venv/bin/python benchmarks/bench_model.py [--threads 1] [--repeats 5] [--train-batch 8] [--out PATH]
+    .venv/bin/python -m benchmarks.bench_model [--threads 1] [--repeats 5] [--train-batch 8] [--out PATH]
 
 The machine load average is recorded: on a shared 2-core machine the numbers move a lot.
 """
@@ -25,14 +25,14 @@ import os
 import platform
 import resource
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from benchmarks.common import environment  # noqa: E402
 
 
 def _median_ms(fn: Any, repeats: int, warmup: int = 1) -> tuple[float, list[float]]:
@@ -144,6 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             "load_average_at_end": os.getloadavg(),
             "python": platform.python_version(),
         },
+        "environment": environment(),
         "settings": {"repeats": args.repeats, "threads": args.threads, "train_batch": args.train_batch},
         "results": rows,
     }

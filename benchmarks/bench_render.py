@@ -5,7 +5,7 @@ render on the 3W x 3H canvas, as calc_gt_info.py does). Then the depth-only CPU 
 (:class:`hipose_bop.render.CpuDepthRenderer`) next to GL depth on the can at 700 mm and on the 30k-vertex
 prism of bench_metrics.py (median and min wall ms, agreement with GL), and its first-call (JIT) cost.
 Prints a table and writes reports/bench_render.json (atomically).
-Usage: ``python benchmarks/bench_render.py [--repeats 20]``.
+Usage: ``python -m benchmarks.bench_render [--repeats 20]``.
 """
 
 from __future__ import annotations
@@ -26,10 +26,8 @@ import numpy as np
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
-from common import prism_mesh  # noqa: E402
-
+from benchmarks.common import environment, prism_mesh  # noqa: E402
 from hipose_bop.data import load_mesh  # noqa: E402
 from hipose_bop.data.gt_info import compute_gt_info_for_image  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
@@ -38,7 +36,7 @@ from hipose_bop.render import CpuDepthRenderer, Lighting, PointLight, Renderer, 
 
 W, H = 640, 480
 K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
-CAN = REPO / "tests/data/lmo_real_frame/lmo/models_eval/obj_000005.ply"
+CAN = REPO / "tests/fixtures/lmo_real_frame/lmo/models_eval/obj_000005.ply"
 # pybullet_data meshes (docs/install.md §10.1); scaled so that the largest extent is `size_mm`.
 PYBULLET_MESHES = [("duck.obj", 120.0), ("soccerball.obj", 100.0), ("bunny.obj", 110.0),
                    ("objects/mug.obj", 100.0), ("lego/lego.obj", 90.0)]
@@ -102,7 +100,7 @@ print(1000 * (t2 - t1), 1000 * (t3 - t2))
 def _cpu_first_call_ms(cold: bool) -> tuple[float, float]:
     """(import numba, first render_depth) wall ms in a fresh process; the first render compiles the kernel
     (``cold``: an empty Numba cache) or loads it from Numba's on-disk cache."""
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ)
     with tempfile.TemporaryDirectory() as cache:
         if cold:
             env["NUMBA_CACHE_DIR"] = cache  # an empty cache: compile from scratch
@@ -233,6 +231,7 @@ def main() -> int:
         "cpu_raster": cpu_raster,
         "load_average_1min": os.getloadavg()[0],
         "pybullet_meshes": [{"obj_id": o, "file": n, "faces": f} for o, n, f in others],
+        "environment": environment(),
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(args.out) as handle:

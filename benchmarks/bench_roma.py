@@ -18,7 +18,7 @@ Exactness is the max abs difference over the random cases (R entries; t in mm; a
 and the fraction of cases that agree bit for bit. Speed is the median per-call time in
 microseconds; roma "from numpy" includes the numpy <-> torch conversion our numpy callers would pay.
 roma is not a dependency of hipose-bop (the outcome of this comparison): ``pip install roma`` first.
-Usage: ``python benchmarks/bench_roma.py [--repeats 30] [--out reports/bench_roma.json]``.
+Usage: ``python -m benchmarks.bench_roma [--repeats 30] [--out reports/bench_roma.json]``.
 """
 
 from __future__ import annotations
@@ -47,6 +47,7 @@ except ModuleNotFoundError:
     raise SystemExit(0) from None
 from numpy.typing import NDArray  # noqa: E402
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.atomic import write_json_atomic  # noqa: E402
 from hipose_bop.geometry import axis_angle_to_matrix, kabsch, random_rotations, rotation_angle_deg  # noqa: E402
 from hipose_bop.solvers.hierarchical import kabsch_reference  # noqa: E402
@@ -182,12 +183,13 @@ def main() -> None:
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "torch": torch.__version__,
                     "roma": roma.__version__, "processor": platform.processor() or platform.machine(),
                     "torch_threads": torch.get_num_threads()},
+        "environment": environment(),
         "kabsch_per_instance": [bench_kabsch(m, args.cases, args.repeats) for m in (16, 256, 2200)],
         "kabsch_batched": [bench_kabsch_batched(256, 64, max(5, args.repeats // 3))],
         "rotations": [bench_rotations(n, args.repeats) for n in (1, 1000, 100_000)],
         "nearest_rotation": bench_nearest_rotation(args.cases, args.repeats),
     }
-    write_json_atomic(args.out, report, indent=1)
+    write_json_atomic(args.out, report, nonfinite="error", indent=1)
     for row in report["kabsch_per_instance"]:
         diffs = row["weighted_vs_geometry_kabsch"]["R"], row["unweighted_vs_kabsch_reference"]["R"]
         times = ", ".join(f"{k} {v:.1f}" for k, v in row["time_us"].items())

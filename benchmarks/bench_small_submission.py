@@ -11,7 +11,7 @@ error loop, and the whole evaluation against the BOP toolkit's scripts with the 
    workers (none spawned for a small submission). Score differences above 1e-6 are reported.
 Prints tables, writes ``reports/bench_small_submission.json``.
 
-Usage: ``.venv/bin/python benchmarks/bench_small_submission.py --bop-toolkit /work/oracle/bop_toolkit
+Usage: ``.venv/bin/python -m benchmarks.bench_small_submission --bop-toolkit /work/oracle/bop_toolkit
 --venv /work/oracle/venv [--quick] [--images 40] [--workers 2]``.
 """
 
@@ -31,8 +31,8 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from toolkit_side_by_side import (  # noqa: E402
+from benchmarks.common import environment  # noqa: E402
+from benchmarks.toolkit_side_by_side import (  # noqa: E402
     REPO,
     Toolkit,
     demo_dataset,
@@ -40,7 +40,6 @@ from toolkit_side_by_side import (  # noqa: E402
     ours_evaluate,
     perturbed_submission,
 )
-
 from hipose_bop.data.io import atomic_write, dumps_strict  # noqa: E402
 
 # Runs in a fresh interpreter: prints one JSON line of stage timings (seconds).
@@ -48,7 +47,7 @@ _BREAKDOWN = r"""
 import json, os, sys, time
 t0 = time.perf_counter()
 import hipose_bop.cli, hipose_bop.cli.metrics
-from hipose_bop.eval import bop19
+from hipose_bop.eval import bop19, workers as eval_workers
 from hipose_bop.data import BopDataset
 t_imports = time.perf_counter() - t0
 csv, root, workers = sys.argv[1], sys.argv[2], int(sys.argv[3])
@@ -61,9 +60,9 @@ r.render_depth(1, np.eye(3), np.array([0.0, 0.0, 100.0]), np.array([[50.0, 0, 32
 t_numba = time.perf_counter() - t
 ds = BopDataset(root, "demo")
 cfg = bop19.Bop19Config()
-setup = bop19._WorkerSetup(root, "demo", "test", cfg, 15.0, None, None)
+setup = eval_workers.WorkerSetup(root, "demo", "test", cfg, 15.0, None, None)
 t = time.perf_counter()
-worker = bop19._ImageWorker(setup)
+worker = eval_workers.ImageWorker(setup)
 for obj_id in sorted({tg.obj_id for tg in ds.targets_bop19()}):
     worker.model(obj_id)
 t_models = time.perf_counter() - t
@@ -75,11 +74,8 @@ bop19.score_error_tables(tables)
 t_score = time.perf_counter() - t
 t_spawn = 0.0
 if workers > 1:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
     t = time.perf_counter()
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=bop19._pool_init,
-                             initargs=(setup, {})) as pool:
+    with eval_workers.spawn_pool(workers, setup, {}) as pool:
         [f.result() for f in [pool.submit(time.sleep, 0.2) for _ in range(workers)]]
     t_spawn = time.perf_counter() - t - 0.2
 print(json.dumps({"imports_s": t_imports, "numba_raster_kernel_s": t_numba, "worker_spawn_s": t_spawn,
@@ -152,7 +148,7 @@ def main() -> int:
     report = {"benchmark": "bench_small_submission", "quick": args.quick, "images": n_images, "estimates": n_est,
               "workers": args.workers, "machine": {"cpus": os.cpu_count(), "platform": platform.platform()},
               "note": "fresh processes, fresh error caches; the machine load is not controlled",
-              "breakdown": stages, "rows": rows}
+              "breakdown": stages, "rows": rows, "environment": environment()}
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_write(out) as handle:

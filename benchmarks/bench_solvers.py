@@ -1,11 +1,11 @@
 """Solver speed on one core: region-table build, solve_reference, the hierarchical variants, A0 and
 A1 (Open3D RANSAC) on the same inputs, 2730 points with about 80 % foreground.
 
-Inputs: the real LM-O can frame (tests/data/lmo_real_frame, scene 2 image 3), the can encoded by
+Inputs: the real LM-O can frame (tests/fixtures/lmo_real_frame, scene 2 image 3), the can encoded by
 hipose_bop.encoding (seed 0), predictions simulated with the calibrated ``paper_lmo`` preset.
 Prints a table and writes reports/bench_solvers.json (atomically).
 
-    .venv/bin/python benchmarks/bench_solvers.py [--instances 30] [--ransac-instances 10]
+    .venv/bin/python -m benchmarks.bench_solvers [--instances 30] [--ransac-instances 10]
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.data import BopDataset  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
 from hipose_bop.encoding.regions import build_region_tables  # noqa: E402
@@ -31,8 +32,8 @@ from hipose_bop.encoding.surface import mesh_to_encoding  # noqa: E402
 from hipose_bop.geometry import rotation_angle_deg  # noqa: E402
 from hipose_bop.solvers import SolverObject, get_variant, solve, solve_reference  # noqa: E402
 from hipose_bop.solvers.simulate import (  # noqa: E402
+    SimulationConfig,
     depth_to_box_points,
-    get_preset,
     points_to_object_mask,
     simulate_prediction,
     simulation_object_from_arrays,
@@ -69,7 +70,7 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=REPO / "reports" / "bench_solvers.json")
     args = parser.parse_args()
 
-    ds = BopDataset(REPO / "tests" / "data" / "lmo_real_frame", "lmo")
+    ds = BopDataset(REPO / "tests" / "fixtures" / "lmo_real_frame", "lmo")
     mesh = ds.load_model(5)
     t_enc, enc = _timed(lambda: mesh_to_encoding(mesh.vertices_mm, mesh.faces, seed=0))
     table_times = [_timed(lambda: build_region_tables(enc.code_points_mm))[0] for _ in range(5)]
@@ -82,8 +83,9 @@ def main() -> int:
     camera = ds.camera("test", 2, 3)
     points, _ = depth_to_box_points(ds.depth_mm("test", 2, 3), camera.K, [375.75, 226.625, 60.0, 89.875])
     on_object = points_to_object_mask(points, gt.R, gt.t_mm, sim_obj)
+    paper_lmo = SimulationConfig.preset("paper_lmo")
     preds = [
-        simulate_prediction(points, on_object, gt.R, gt.t_mm, sim_obj, get_preset("paper_lmo"), seed).prediction
+        simulate_prediction(points, on_object, gt.R, gt.t_mm, sim_obj, paper_lmo, seed).prediction
         for seed in range(args.instances)
     ]
     fg = float(np.mean([(p.mask_prob > 0.5).mean() for p in preds]))
@@ -140,6 +142,7 @@ def main() -> int:
             "cpus_used": 1,
             "load_average": [round(v, 2) for v in os.getloadavg()],
         },
+        "environment": environment(),
         "inputs": {
             "frame": "lmo test 2/3, obj 5 (can)",
             "points_per_instance": int(preds[0].xyz_m.shape[0]),

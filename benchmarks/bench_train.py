@@ -1,6 +1,6 @@
 """Benchmark of the HiPose input pipeline and training step (CPU by default).
 
-Measures, on the real LM-O frame of tests/data:
+Measures, on the real LM-O frame of tests/fixtures:
   - input pipeline per crop: crop + back-projection + normals + sampling (ms), and with all the
     network's neighbour indices (ms) at 256 px / 2730 points;
   - colour + depth augmentation of a full 640x480 frame (ms);
@@ -8,7 +8,7 @@ Measures, on the real LM-O frame of tests/data:
     (its crop size / point count) and batch size, and peak RSS memory.
 Prints a table and writes reports/bench_train.json.
 
-    .venv/bin/python benchmarks/bench_train.py [--repeats 5] [--batch 8] [--preset demo]
+    .venv/bin/python -m benchmarks.bench_train [--repeats 5] [--batch 8] [--preset demo]
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ import torch
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from benchmarks.common import environment  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 BOX = [375.75, 226.625, 60.0, 89.875]
@@ -55,15 +57,15 @@ def main() -> int:
     from hipose_bop.model.inputs import crop_inputs_to_network_dict, frame_to_crop_inputs
     from hipose_bop.model.loss import hipose_loss, split_head_output
     from hipose_bop.model.network import synthetic_inputs
-    from hipose_bop.model.presets import get_preset
+    from hipose_bop.model.presets import NetworkConfig
     from hipose_bop.model.randla import build_point_indices
     from hipose_bop.train.config import load_config
     from hipose_bop.train.loop import build_model
 
-    ds = BopDataset(REPO / "tests" / "data" / "lmo_real_frame", "lmo")
+    ds = BopDataset(REPO / "tests" / "fixtures" / "lmo_real_frame", "lmo")
     rgb, depth, K = ds.rgb("test", 2, 3), ds.depth_mm("test", 2, 3), ds.camera("test", 2, 3).K
     rng = np.random.default_rng(0)
-    net_full = get_preset("convnext_base")
+    net_full = NetworkConfig.preset("convnext_base")
     results: dict[str, float | int | str] = {
         "torch_threads": torch.get_num_threads(),
         "cpu_count": os.cpu_count() or 0,
@@ -113,6 +115,7 @@ def main() -> int:
     width = max(len(k) for k in results)
     for key, value in results.items():
         print(f"{key:<{width}}  {value:.2f}" if isinstance(value, float) else f"{key:<{width}}  {value}")
+    results["environment"] = environment()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".json.tmp")

@@ -18,7 +18,7 @@ and ``--records`` (10^6) records as a dict JSON, a COCO ``.json.gz`` and a resul
 refused under 500 MB of peak RSS with the default cap (``HIPOSE_BOP_MAX_INPUT_MB`` unset: 256 MiB).
 
 Prints a table and writes reports/bench_untrusted.json (atomically).
-Usage: ``python benchmarks/bench_untrusted.py [--records 1000000] [--bomb-mib 1024]``.
+Usage: ``python -m benchmarks.bench_untrusted [--records 1000000] [--bomb-mib 1024]``.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.atomic import atomic_write  # noqa: E402
 from hipose_bop.bounded_read import DEFAULT_MAX_INPUT_MB, MAX_INPUT_ENV  # noqa: E402
 from hipose_bop.results import BOP19_HEADER  # noqa: E402
@@ -140,7 +140,6 @@ def write_records(folder: Path, n: int, seed: int) -> dict[str, Path]:
 
 def run_case(reader: str, path: Path, timeout: float) -> dict[str, Any]:
     env = {k: v for k, v in os.environ.items() if k != MAX_INPUT_ENV}  # the default cap
-    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     proc = subprocess.run([sys.executable, "-c", _CHILD, reader, str(path)], capture_output=True, text=True,
                           env=env, timeout=timeout, cwd=REPO)
     if proc.returncode != 0:
@@ -202,6 +201,7 @@ def main() -> int:
         "bomb_peak_rss_limit_mb": BOMB_LIMIT_MB, "bombs_refused_under_limit": ok,
         "make_inputs_s": round(t_make, 1), "rows": rows,
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "environment": environment(),
     }
     print(f"\ncap {DEFAULT_MAX_INPUT_MB} MiB (default); every bomb refused under {BOMB_LIMIT_MB} MB peak RSS: {ok}")
     print("| input | reader | on disk MB | peak RSS MB | RSS after imports MB | s | outcome |")

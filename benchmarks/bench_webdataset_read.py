@@ -16,7 +16,7 @@ shard). Then every image and JSON of the split is read, best of ``--repeats`` ru
   a sequential reader has to stream every shard to find them.
 
 Prints a table and writes reports/bench_webdataset_read.json (atomically).
-Usage: ``python benchmarks/bench_webdataset_read.py [--images 300] [--maxcount 100] [--repeats 3]``.
+Usage: ``python -m benchmarks.bench_webdataset_read [--images 300] [--maxcount 100] [--repeats 3]``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import json
 import os
 import platform
 import random
-import sys
 import tarfile
 import tempfile
 import time
@@ -37,11 +36,11 @@ from typing import Any
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.data.convert_layout import convert_split  # noqa: E402
 from hipose_bop.data.io import atomic_write  # noqa: E402
-from hipose_bop.data.stores import WebdatasetStore, _read_ref_bytes, decode_image_bytes, rle_to_mask  # noqa: E402
+from hipose_bop.data.stores import WebdatasetStore, decode_image_bytes, read_ref_bytes, rle_to_mask  # noqa: E402
 
 try:
     import webdataset as wds
@@ -120,12 +119,12 @@ def store_read(web: Path, order: str, decode: bool, subset: float = 1.0) -> int:
         store.scene_json(scene_id, "scene_gt_info")
         rgb_ref = store.find_image(scene_id, im_id, "rgb", (".png", ".jpg"))
         if not decode:
-            total += len(_read_ref_bytes(rgb_ref)) + len(_read_ref_bytes(depth_ref))
+            total += len(read_ref_bytes(rgb_ref)) + len(read_ref_bytes(depth_ref))
             for folder in ("mask", "mask_visib"):
                 image = store._scene(scene_id)[im_id]
                 ref = store._part_ref(image, folder, ".json")
                 assert ref is not None
-                total += len(_read_ref_bytes(ref))
+                total += len(read_ref_bytes(ref))
             continue
         rgb = store.read_image(rgb_ref)
         depth = store.read_depth(depth_ref, camera["depth_scale"])
@@ -241,6 +240,7 @@ def main() -> int:
         "webdataset_version": getattr(wds, "__version__", None), "rows": rows,
         "note": None if wds is not None else "webdataset is not importable: only our readers were timed",
         "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "platform": platform.platform()},
+        "environment": environment(),
     }
     if wds is None:
         print("webdataset is not importable (pip install webdataset): timing our readers only")

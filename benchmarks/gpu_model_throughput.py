@@ -9,11 +9,11 @@ For each preset (default `convnext_base`, `convnext_large`; 256x256 crops, 2730 
 Every phase is isolated (an out-of-memory error is recorded and the run goes on). The JSON goes to
 ``--out`` (atomic write). Smoke check on a CPU-only machine::
 
-    .venv/bin/python benchmarks/gpu_model_throughput.py --device cpu --quick --out /tmp/gpu_smoke.json
+    .venv/bin/python -m benchmarks.gpu_model_throughput --device cpu --quick --out /tmp/gpu_smoke.json
 
 GPU run (the lead, on a lent machine)::
 
-    python benchmarks/gpu_model_throughput.py --device cuda --out reports/gpu_model_throughput.json
+    python -m benchmarks.gpu_model_throughput --device cuda --out reports/gpu_model_throughput.json
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 import torch  # noqa: E402
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.model import build_network, build_point_indices, count_parameters, synthetic_inputs  # noqa: E402
 
 
@@ -178,6 +178,7 @@ def main(argv: list[str] | None = None) -> int:
         "device": torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor() or "cpu",
         "torch": torch.__version__,
         "cuda": torch.version.cuda,
+        "environment": environment(),
         "settings": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "results": [],
     }

@@ -3,13 +3,13 @@
 The demo network was trained on synthetic renders only (`hipose_bop/assets/demo_network.card.json`).
 One of its six objects, demo object 1, is the LM-O can (obj 5): the same mesh, vertex for vertex, and
 so the same 16-bit encoding. This script runs it on the one real LM-O frame the repository carries
-(`tests/data/lmo_real_frame`: scene 2, image 3, real RGB-D and GT) from the real YOLOX box of the
-HiPose release (`tests/data/detections/yolox_x_640_lmo_pbr_lmo_bop_test.json`), through `hipose-bop
+(`tests/fixtures/lmo_real_frame`: scene 2, image 3, real RGB-D and GT) from the real YOLOX box of the
+HiPose release (`tests/fixtures/detections/yolox_x_640_lmo_pbr_lmo_bop_test.json`), through `hipose-bop
 run` with every demo solver, and reports each solver's pose error: MSSD (mm), MSPD (px), ADD (mm),
 rotation (deg) and translation (mm) error, and whether ADD < 0.1 d. There is no target: it shows how
 far a network trained on 400 procedural-texture renders carries to a real Kinect frame.
 
-Usage: ``.venv/bin/python benchmarks/probe_real_lmo.py [--checkpoint hipose_bop/assets/demo_network.pt]
+Usage: ``.venv/bin/python -m benchmarks.probe_real_lmo [--checkpoint hipose_bop/assets/demo_network.pt]
 [--demo-dataset datasets/demo]``; the demo dataset supplies the can's encoding (``make demo`` makes
 it). Prints a table and writes ``reports/probe_real_lmo.json``.
 """
@@ -30,6 +30,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
+from benchmarks.common import environment  # noqa: E402
 from hipose_bop.atomic import atomic_write  # noqa: E402
 from hipose_bop.data import BopDataset  # noqa: E402
 from hipose_bop.data.bop import load_mesh_geometry  # noqa: E402
@@ -41,8 +42,8 @@ from hipose_bop.pipeline.run import RunConfig, run  # noqa: E402
 from hipose_bop.results import load_bop19_csv  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-FRAME = REPO / "tests" / "data" / "lmo_real_frame"
-YOLOX = REPO / "tests" / "data" / "detections" / "yolox_x_640_lmo_pbr_lmo_bop_test.json"
+FRAME = REPO / "tests" / "fixtures" / "lmo_real_frame"
+YOLOX = REPO / "tests" / "fixtures" / "detections" / "yolox_x_640_lmo_pbr_lmo_bop_test.json"
 DEMO_CAN, LMO_CAN, SCENE_ID, IM_ID = 1, 5, 2, 3
 
 
@@ -86,7 +87,7 @@ def main() -> int:
         shutil.copy(YOLOX, detections)
         ckpt = Path(tmp) / "probe.pt"
         card = probe_checkpoint(args.checkpoint, ckpt)
-        summary = run(RunConfig(dataset_root=root, dataset="lmo", checkpoints=ckpt, out_dir=Path(tmp) / "run",
+        summary = run(RunConfig(datasets_root=root, dataset="lmo", checkpoints=ckpt, out_dir=Path(tmp) / "run",
                                 detections="yolox", solvers=DEMO_SOLVERS, seed=args.seed, evaluate=False,
                                 n_workers=1, progress=False))
         dataset = BopDataset(root, "lmo")
@@ -117,7 +118,7 @@ def main() -> int:
                 "(obj 5 = demo object 1), real YOLOX box of the HiPose release",
         "checkpoint": str(args.checkpoint), "checkpoint_sha256": card["sha256"], "steps": card["steps"],
         "can_diameter_mm": diameter, "seed": args.seed, "solvers": rows,
-        "wall_s": round(time.perf_counter() - start, 1),
+        "wall_s": round(time.perf_counter() - start, 1), "environment": environment(),
     }
     with atomic_write(args.out) as handle:
         handle.write(dumps_strict(report, indent=1))

@@ -11,7 +11,7 @@ One module for every kind the package writes:
 
 - :func:`atomic_write` (a handle), :func:`atomic_path` (a temp *name*, for writers that want a path);
 - :func:`write_text_atomic`, :func:`write_bytes_atomic`, :func:`write_gzip_atomic`,
-  :func:`write_json_atomic` (strict JSON, ``allow_nan=False``), :func:`write_png_atomic` (imageio),
+  :func:`write_json_atomic` (strict JSON), :func:`write_png_atomic` (imageio),
   :func:`save_torch_atomic` (``torch.save``);
 - folders: :func:`atomic_folder` (build a stage folder, swap it in whole), :func:`swap_in_folder`
   (the swap alone: the old folder moved aside, the stage renamed in, the old one removed),
@@ -25,6 +25,11 @@ an ``OSError`` of the same errno naming the target (the original is its ``__caus
 naming another file (an input read inside the ``with`` block) is left as it is. ``torch.save``'s
 ``RuntimeError`` on a failed write becomes such an ``OSError`` too.
 
+JSON has one rule for non-finite numbers (:func:`dumps_strict`, used by every JSON writer of the
+package): the output is always strict JSON (RFC 8259, no ``NaN``/``Infinity`` token); a NaN or
++-inf is written as ``null`` by default (``nonfinite="null"``: scores of an empty set, unknown times)
+or refused with ``nonfinite="error"``, a ValueError naming the file and the key.
+
 ``tests/test_architecture.py`` bans ``os.replace``/``os.rename``/``shutil.move`` everywhere else.
 """
 
@@ -34,8 +39,10 @@ import contextlib
 import errno
 import gzip
 import json
+import math
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,6 +53,7 @@ __all__ = [
     "atomic_path",
     "atomic_write",
     "default_file_mode",
+    "dumps_strict",
     "move_into_place",
     "remove_stale_temps",
     "save_torch_atomic",
@@ -58,6 +66,8 @@ __all__ = [
 ]
 
 PathLike = str | os.PathLike[str]
+NonFinite = Literal["null", "error"]
+NONFINITE_RULES = ("null", "error")
 
 
 def default_file_mode() -> int:
@@ -206,13 +216,53 @@ def write_gzip_atomic(path: PathLike, data: bytes) -> Path:
     return write_bytes_atomic(path, gzip.compress(data))
 
 
-def write_json_atomic(path: PathLike, content: Any, **dumps_kwargs: Any) -> Path:
-    """Write ``json.dumps(content, allow_nan=False, **dumps_kwargs)``: strict JSON (RFC 8259), a
-    non-finite float raises ValueError before anything is written. For numpy values and the BOP
-    toolkit's one-entry-per-line layout use ``hipose_bop.data.io.save_json_atomic``."""
+def _strict(value: Any, nonfinite: str, where: str, np: Any) -> Any:
+    """Plain-JSON copy of ``value``: numpy types to Python, non-finite floats to None (or an error).
+    ``np`` is the numpy module when it is loaded (a value can only be a numpy one if it is), else None."""
+    if isinstance(value, dict):
+        return {k: _strict(v, nonfinite, f"{where}/{k}", np) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v, nonfinite, f"{where}[{i}]", np) for i, v in enumerate(value)]
+    if np is not None:
+        if isinstance(value, np.ndarray):
+            return _strict(value.tolist(), nonfinite, where, np)
+        if isinstance(value, np.bool_):
+            return bool(value)
+        if isinstance(value, np.integer):
+            return int(value)
+    if isinstance(value, bool):
+        return value
+    if isinstance(value, float) or (np is not None and isinstance(value, np.floating)):
+        value = float(value)
+        if not math.isfinite(value):
+            if nonfinite == "error":
+                raise ValueError(f"{where}: non-finite number {value} cannot be written as strict JSON")
+            return None
+    return value
+
+
+def _json_default(value: Any) -> Any:
+    raise TypeError(f"cannot serialise {type(value).__name__} to JSON")
+
+
+def dumps_strict(content: Any, nonfinite: NonFinite = "null", where: str = "<json>", **kwargs: Any) -> str:
+    """``json.dumps`` that always gives strict JSON (numpy arrays and scalars as Python values):
+    non-finite floats -> ``null`` (``nonfinite="null"``, the default) or a ValueError naming ``where``
+    and the key (``nonfinite="error"``)."""
+    if nonfinite not in NONFINITE_RULES:
+        raise ValueError(f"dumps_strict: nonfinite must be 'null' or 'error'; got {nonfinite!r}")
+    kwargs.setdefault("default", _json_default)
+    return json.dumps(_strict(content, nonfinite, where, sys.modules.get("numpy")), allow_nan=False, **kwargs)
+
+
+def write_json_atomic(path: PathLike, content: Any, nonfinite: NonFinite = "null", **dumps_kwargs: Any) -> Path:
+    """Write :func:`dumps_strict` ``(content, nonfinite, **dumps_kwargs)``: strict JSON (RFC 8259), a
+    non-finite float written as ``null`` or, with ``nonfinite="error"``, a ValueError naming the file
+    and key before anything is written. For the BOP toolkit's one-entry-per-line layout use
+    ``hipose_bop.data.io.save_json_atomic``."""
     if "allow_nan" in dumps_kwargs:
         raise ValueError("write_json_atomic always writes strict JSON; allow_nan cannot be set")
-    return write_text_atomic(path, json.dumps(content, allow_nan=False, **dumps_kwargs))
+    return write_text_atomic(path, dumps_strict(content, nonfinite, f"{path}:", **dumps_kwargs))
 
 
 def write_png_atomic(path: PathLike, image: Any) -> Path:

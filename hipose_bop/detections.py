@@ -1,14 +1,18 @@
 """2D detections: one interface over the detection files HiPose and BOP use, plus filters.
 
-Formats (`docs/bop_rules.md` §7, `docs/method.md` §9.5):
+File formats (`docs/bop_rules.md` §7, `docs/method.md` §9.5), one `DetectionFormat` each in the table
+`DETECTION_FORMATS` (name, aliases, top-level JSON kind, parser), from which the accepted names, format
+detection and the error texts derive; adding a format is a parser and one entry there
+(`tests/detections/test_detection_formats.py` shows one):
 
 - ``"dict"``: the HiPose / GDR-Net / FCOS / YOLOX dict keyed ``"scene_id/im_id"`` (no zero padding),
   each value a list of ``{"bbox_est": [x, y, w, h], "obj_id", "score", "time"}``.
 - ``"coco"``: the BOP 2022/2023 COCO-style list (``.json`` or gzip ``.json.gz``) of
   ``{"scene_id", "image_id", "category_id", "bbox", "score", "time", "segmentation"?}``;
   ``segmentation`` is an RLE dict (compressed or uncompressed) decoded with pycocotools.
-- ``"gt_oracle"``: boxes built from already-loaded ``scene_gt_info`` records
-  (`gt_info_to_detections`), optionally jittered with a seed.
+- ``"gt_oracle"`` (`GT_ORACLE`) is no file format and not in the table: the `DetectionSet.format` of
+  boxes built from already-loaded ``scene_gt_info`` records (`gt_info_to_detections`), optionally
+  jittered with a seed; `load_detections` refuses the name.
 
 Boxes are ``[x, y, w, h]`` in float pixels, top-left corner. Times are seconds per image; a time
 that is missing or negative in a file (BOP writes -1 for "unknown") is stored as NaN.
@@ -29,7 +33,7 @@ import math
 import os
 import re
 import warnings
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,23 +43,12 @@ from numpy.typing import NDArray
 from pycocotools import mask as mask_utils
 
 from hipose_bop.atomic import write_bytes_atomic, write_gzip_atomic
-from hipose_bop.bounded_read import read_input_bytes
+from hipose_bop.file_io import read_json_text
 
-FORMATS = ("dict", "coco", "gt_oracle")
 EMPTY_BOX_POLICIES = ("keep", "drop")
 MIN_BOX_SIDE_PX = 1.0  # a box narrower or lower has no pixel once int()-truncated (the original's loader)
-_FORMAT_ALIASES = {
-    "auto": "auto",
-    "dict": "dict",
-    "hipose": "dict",
-    "fcos": "dict",
-    "gdrnet": "dict",
-    "yolox": "dict",
-    "coco": "coco",
-    "bop22": "coco",
-    "bop23": "coco",
-    "bop_coco": "coco",
-}
+AUTO = "auto"  # load_detections' format: the one format of the table that reads the file's top-level kind
+GT_ORACLE = "gt_oracle"  # DetectionSet.format of GT boxes (gt_info_to_detections): not a file format
 
 ImageKey = tuple[int, int]
 
@@ -329,18 +322,9 @@ def _as_rle(value: Any, path: str, where: str) -> dict[str, Any] | None:
 
 
 def _read_text(path: Path) -> str:
-    """The UTF-8 text of a detection file (gunzipped when gzip), read under the input size cap."""
-    if path.is_dir():
-        raise DetectionFormatError(f"{path}: is a folder; expected a detection JSON file")
-    if not path.is_file():
-        raise FileNotFoundError(f"detection file not found: {path}")
-    raw = read_input_bytes(path, what="detection file", error=DetectionFormatError)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as error:
-        raise DetectionFormatError(f"{path}: byte {error.start} is not UTF-8; expected UTF-8 JSON") from None
-    del raw
-    return text[1:] if text.startswith("\ufeff") else text
+    """The UTF-8 text of a detection file (gunzipped when gzip, BOM dropped), read under the input size
+    cap; a missing file is FileNotFoundError, every other failure a DetectionFormatError naming it."""
+    return read_json_text(path, "detection file", error=DetectionFormatError, missing_error=FileNotFoundError)
 
 
 _WHITESPACE = re.compile(r"[ \t\n\r]*")
@@ -408,13 +392,13 @@ def _stream_items(text: str, start: int, path: str, is_object: bool) -> Iterator
         raise _expect(text, _skip(text, index), path, "Extra data")
 
 
-def _top_level(text: str, path: str) -> tuple[str, int]:
-    """("dict" | "coco" | "other", index of the opening bracket) of a JSON document."""
+def _top_level(text: str) -> tuple[str, int]:
+    """("dict" | "list" | "other", index of the opening bracket) of a JSON document."""
     index = _skip(text, 0)
     if text.startswith("{", index):
         return "dict", index
     if text.startswith("[", index):
-        return "coco", index
+        return "list", index
     return "other", index
 
 
@@ -437,6 +421,51 @@ def _image_times(
 # ----------------------------------------------------------------------------- formats
 
 
+@dataclass(frozen=True)
+class ParseOptions:
+    """What a caller asks of a format's parser besides the records.
+
+    empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
+    decode_masks: decode every segmentation RLE into `Detection.mask` at load time (formats with masks).
+    """
+
+    empty_boxes: str = "keep"
+    decode_masks: bool = False
+
+
+TOP_LEVEL_KINDS = ("dict", "list")  # a JSON object, a JSON array: what a detection file holds at its top
+
+# (key, value) pairs of the top-level JSON container, one at a time: (str key, value) of an object,
+# (int index, value) of an array. The same iterable whether the document is streamed or already loaded.
+TopLevelItems = Iterable[tuple[Any, Any]]
+
+
+@dataclass(frozen=True)
+class DetectionFormat:
+    """One detection file format: how to recognise it and how to parse it.
+
+    name: the format's name, `DetectionSet.format` of what it reads.
+    top_level: "dict" (a JSON object) or "list" (a JSON array): the file's top-level container.
+        `load_detections(format="auto")` reads a file with the first format of the table of that kind.
+    expected: what the top level should be, as errors say it ("expected <expected>, got list").
+    parse: (items, path, options) -> DetectionSet, the items of the top level one at a time (the
+        document is never held whole as Python objects); errors are DetectionFormatError naming
+        `path` and the record.
+    aliases: other names `load_detections(format=...)` accepts (lower case).
+    """
+
+    name: str
+    top_level: str
+    expected: str
+    parse: Callable[[TopLevelItems, str, ParseOptions], DetectionSet]
+    aliases: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.top_level not in TOP_LEVEL_KINDS:
+            raise ValueError(f"detection format {self.name!r}: top_level must be one of {TOP_LEVEL_KINDS}, "
+                             f"got {self.top_level!r}")
+
+
 def _image_key(key: Any, path: str) -> ImageKey:
     parts = str(key).split("/")
     if len(parts) != 2 or not all(p.strip().isascii() and p.strip().isdigit() for p in parts):
@@ -444,7 +473,7 @@ def _image_key(key: Any, path: str) -> ImageKey:
     return int(parts[0]), int(parts[1])
 
 
-def _dict_detections(items: Iterable[tuple[Any, Any]], path: str, empty_boxes: str) -> DetectionSet:
+def _dict_detections(items: TopLevelItems, path: str, options: ParseOptions) -> DetectionSet:
     detections: list[Detection] = []
     empty = _EmptyBoxes()
     keys: dict[ImageKey, Any] = {}
@@ -474,26 +503,14 @@ def _dict_detections(items: Iterable[tuple[Any, Any]], path: str, empty_boxes: s
             empty.note(len(detections), where, det)
             detections.append(det)
     times, inconsistent = _image_times(detections, keys)
-    detections = empty.apply(detections, path, empty_boxes)
+    detections = empty.apply(detections, path, options.empty_boxes)
     return DetectionSet(detections, times, "dict", path, inconsistent)
 
 
-def dict_records_to_detections(data: Any, path: str = "<dict>", empty_boxes: str = "keep") -> DetectionSet:
-    """Parse the "scene/im"-keyed dict format (already loaded JSON) into a DetectionSet.
-
-    empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
-    """
-    _check_policy(empty_boxes)
-    if not isinstance(data, dict):
-        raise _fail(path, "top level", f"expected a dict keyed 'scene_id/im_id', got {type(data).__name__}")
-    return _dict_detections(data.items(), path, empty_boxes)
-
-
-def _coco_detections(records: Iterable[tuple[Any, Any]], path: str, decode_masks: bool,
-                     empty_boxes: str) -> DetectionSet:
+def _coco_detections(items: TopLevelItems, path: str, options: ParseOptions) -> DetectionSet:
     detections: list[Detection] = []
     empty = _EmptyBoxes()
-    for index, record in records:
+    for index, record in items:
         where = f"record {index}"
         if not isinstance(record, dict):
             raise _fail(path, where, f"expected a dict, got {type(record).__name__}")
@@ -513,10 +530,74 @@ def _coco_detections(records: Iterable[tuple[Any, Any]], path: str, decode_masks
         empty.note(len(detections), where, det)
         detections.append(det)
     times, inconsistent = _image_times(detections, (d.image_key for d in detections))
-    detections = empty.apply(detections, path, empty_boxes)
-    if decode_masks:
+    detections = empty.apply(detections, path, options.empty_boxes)
+    if options.decode_masks:
         detections = decode_detection_masks(detections)
     return DetectionSet(detections, times, "coco", path, inconsistent)
+
+
+# The detection file formats, by name: the one place a format is added (its parser above, one entry
+# here). The alias map, format detection, the error texts and load_detections derive from it; the CLI's
+# `--format` help is a literal (building the parser loads no numpy), a test checks it names every entry.
+# Order matters only for format="auto": the first entry of a top-level kind reads such files.
+DETECTION_FORMATS: dict[str, DetectionFormat] = {
+    "dict": DetectionFormat("dict", "dict", "a dict keyed 'scene_id/im_id'", _dict_detections,
+                            aliases=("hipose", "fcos", "gdrnet", "yolox")),
+    "coco": DetectionFormat("coco", "list", "a list of COCO-style records", _coco_detections,
+                            aliases=("bop22", "bop23", "bop_coco")),
+}
+# Every value DetectionSet.format takes with the shipped formats: the file formats, then the GT
+# oracle, which is no file (gt_info_to_detections builds it from loaded GT, load_detections refuses it).
+FORMATS = (*DETECTION_FORMATS, GT_ORACLE)
+
+
+def format_aliases() -> dict[str, str]:
+    """Every name `load_detections(format=...)` accepts -> the format it names ("auto" -> "auto"),
+    read from DETECTION_FORMATS at each call (a format added to the table is offered at once)."""
+    aliases = {AUTO: AUTO}
+    for fmt in DETECTION_FORMATS.values():
+        aliases.update(dict.fromkeys((fmt.name, *fmt.aliases), fmt.name))
+    return aliases
+
+
+def _chosen_format(format: str) -> DetectionFormat | None:
+    """The format `format` names (any case), None for "auto"; ValueError listing every name if unknown."""
+    aliases = format_aliases()
+    name = aliases.get(str(format).lower())
+    if name is None:
+        raise ValueError(f"unknown detection format {format!r}; expected one of {sorted(aliases)}")
+    return None if name == AUTO else DETECTION_FORMATS[name]
+
+
+def _format_of_top_level(kind: str) -> DetectionFormat | None:
+    """The format "auto" picks for a top-level "dict" or "list" (the first of the table), else None."""
+    return next((fmt for fmt in DETECTION_FORMATS.values() if fmt.top_level == kind), None)
+
+
+def _cannot_tell(type_name: str) -> str:
+    return f"cannot tell the detection format of a top-level {type_name}"
+
+
+def _kind(data: Any) -> str:
+    """"dict" | "list" | "other": the top-level kind of already-loaded JSON (as `_top_level` of text)."""
+    return "dict" if isinstance(data, dict) else "list" if isinstance(data, list) else "other"
+
+
+def _parse_document(fmt: DetectionFormat, data: Any, path: str, options: ParseOptions) -> DetectionSet:
+    """Parse already-loaded JSON with `fmt`, refusing a top level of the wrong kind."""
+    _check_policy(options.empty_boxes)
+    kind = _kind(data)
+    if kind != fmt.top_level:
+        raise _fail(path, "top level", f"expected {fmt.expected}, got {type(data).__name__}")
+    return fmt.parse(data.items() if kind == "dict" else enumerate(data), path, options)
+
+
+def dict_records_to_detections(data: Any, path: str = "<dict>", empty_boxes: str = "keep") -> DetectionSet:
+    """Parse the "scene/im"-keyed dict format (already loaded JSON) into a DetectionSet.
+
+    empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
+    """
+    return _parse_document(DETECTION_FORMATS["dict"], data, path, ParseOptions(empty_boxes))
 
 
 def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bool = False,
@@ -527,60 +608,50 @@ def coco_records_to_detections(data: Any, path: str = "<list>", decode_masks: bo
     off by default because a full BOP file would need gigabytes (use `detection_to_mask` instead).
     empty_boxes: "keep" or "drop" the boxes under 1 px wide or high (one warning per file either way).
     """
-    _check_policy(empty_boxes)
-    if not isinstance(data, list):
-        raise _fail(path, "top level", f"expected a list of COCO-style records, got {type(data).__name__}")
-    return _coco_detections(enumerate(data), path, decode_masks, empty_boxes)
+    return _parse_document(DETECTION_FORMATS["coco"], data, path, ParseOptions(empty_boxes, decode_masks))
 
 
 def detect_format(data: Any) -> str:
-    """Format of already-loaded detection JSON: "dict" for a dict, "coco" for a list."""
-    if isinstance(data, dict):
-        return "dict"
-    if isinstance(data, list):
-        return "coco"
-    raise DetectionFormatError(f"cannot tell the detection format of a top-level {type(data).__name__}")
-
-
-def load_detections(path: str | os.PathLike[str], format: str = "auto", decode_masks: bool = False,
-                    empty_boxes: str = "keep") -> DetectionSet:
-    """Load a detection file (dict or COCO format, plain or gzip JSON).
-
-    format: "auto" (dict -> "dict", list -> "coco"), "dict" (aliases hipose/fcos/gdrnet/yolox) or
-    "coco" (aliases bop22/bop23). empty_boxes: "keep" (the file as it is) or "drop" (runs) the boxes
-    under 1 px wide or high, with one warning per file either way. The file is read under the input
-    size cap (:mod:`hipose_bop.bounded_read`) and parsed record by record. Raises DetectionFormatError
-    naming the file and the bad record.
-    """
-    fmt = _FORMAT_ALIASES.get(str(format).lower())
+    """Format of already-loaded detection JSON, by its top-level kind: "dict" for a dict, "coco" for a
+    list (the first format of DETECTION_FORMATS with that top level)."""
+    fmt = _format_of_top_level(_kind(data))
     if fmt is None:
-        raise ValueError(f"unknown detection format {format!r}; expected one of {sorted(_FORMAT_ALIASES)}")
+        raise DetectionFormatError(_cannot_tell(type(data).__name__))
+    return fmt.name
+
+
+def load_detections(path: str | os.PathLike[str], format: str = AUTO, decode_masks: bool = False,
+                    empty_boxes: str = "keep") -> DetectionSet:
+    """Load a detection file (a format of DETECTION_FORMATS, plain or gzip JSON).
+
+    format: "auto" (the top level tells: dict -> "dict", list -> "coco"), or a name or alias of
+    DETECTION_FORMATS (`format_aliases()`: "dict" or hipose/fcos/gdrnet/yolox, "coco" or
+    bop22/bop23/bop_coco), in any case. empty_boxes: "keep" (the file as it is) or "drop" (runs) the
+    boxes under 1 px wide or high, with one warning per file either way. The file is read under the
+    input size cap (:mod:`hipose_bop.bounded_read`) and parsed record by record. Raises
+    DetectionFormatError naming the file and the bad record.
+    """
+    chosen = _chosen_format(format)
+    options = ParseOptions(empty_boxes, decode_masks)
     _check_policy(empty_boxes)
     path = Path(path)
     spath = str(path)
     text = _read_text(path)
-    found, start = _top_level(text, spath)
+    found, start = _top_level(text)
     if found == "other":  # not a container: json.loads gives the syntax error or the type to refuse
         try:
             data = json.loads(text)
         except (ValueError, RecursionError) as error:
             raise _json_failure(spath, error) from None
-        if fmt == "auto":
-            try:
-                fmt = detect_format(data)
-            except DetectionFormatError as error:
-                raise DetectionFormatError(f"{path}: {error}") from None
-        if fmt == "dict":
-            return dict_records_to_detections(data, spath, empty_boxes)
-        return coco_records_to_detections(data, spath, decode_masks, empty_boxes)
-    fmt = found if fmt == "auto" else fmt
-    if fmt != found:
-        expected = "a dict keyed 'scene_id/im_id'" if fmt == "dict" else "a list of COCO-style records"
-        raise _fail(spath, "top level", f"expected {expected}, got {'dict' if found == 'dict' else 'list'}")
-    items = _stream_items(text, start, spath, is_object=found == "dict")
-    if fmt == "dict":
-        return _dict_detections(items, spath, empty_boxes)
-    return _coco_detections(items, spath, decode_masks, empty_boxes)
+        if chosen is None:
+            raise DetectionFormatError(f"{spath}: {_cannot_tell(type(data).__name__)}")
+        return _parse_document(chosen, data, spath, options)
+    fmt = chosen or _format_of_top_level(found)
+    if fmt is None:  # "auto", and no format of the table reads this top-level kind
+        raise DetectionFormatError(f"{spath}: {_cannot_tell(found)}")
+    if fmt.top_level != found:
+        raise _fail(spath, "top level", f"expected {fmt.expected}, got {found}")
+    return fmt.parse(_stream_items(text, start, spath, is_object=found == "dict"), spath, options)
 
 
 # ----------------------------------------------------------------------------- masks
@@ -726,7 +797,7 @@ def gt_info_to_detections(
         for i, (key, obj_id, _) in enumerate(rows)
     ]
     times = {(int(k[0]), int(k[1])): float(time_s) for k in gt_info}
-    return DetectionSet(detections, times, "gt_oracle", source)
+    return DetectionSet(detections, times, GT_ORACLE, source)
 
 
 # ----------------------------------------------------------------------------- filters

@@ -13,7 +13,6 @@ warning, and score and time must be finite.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import os
 import re
@@ -26,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hipose_bop.atomic import atomic_write
-from hipose_bop.bounded_read import iter_input_lines
+from hipose_bop.file_io import file_sha256, iter_text_lines
 
 __all__ = [
     "BOP19_HEADER",
@@ -213,16 +212,10 @@ def _parse_row(
 
 
 def _read_lines(path: Path) -> Iterator[str]:
-    """The lines of a results CSV, streamed under the input size cap (hipose_bop.bounded_read): split on
-    "\\n" only, like iterating a file (a final newline does not create an empty line), "\\r" stripped."""
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder; expected a BOP19 results CSV file")
-    for line_no, (offset, raw) in enumerate(iter_input_lines(path, what="results CSV"), start=1):
-        try:
-            yield raw.decode("utf-8").rstrip("\r")
-        except UnicodeDecodeError as error:
-            raise ValueError(f"{path}:{line_no}: byte {offset + error.start} is not UTF-8; "
-                             "expected UTF-8 text") from None
+    """The lines of a results CSV, streamed under the input size cap (hipose_bop.file_io): split on
+    "\n" only, like iterating a file (a final newline does not create an empty line), "\r" stripped."""
+    for line in iter_text_lines(path, "BOP19 results CSV file", error=ValueError):
+        yield line.rstrip("\r")
 
 
 def _scan(path: Path, allow_non_rotation: bool = False) -> tuple[list[PoseEstimate], list[Problem]]:
@@ -393,14 +386,6 @@ def _file_image_times(estimates: Sequence[PoseEstimate]) -> dict[tuple[int, int]
     return out
 
 
-def _content_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
 def _refuse_repeated_inputs(paths: Sequence[Path]) -> None:
     """The same file twice (same path, another spelling, a link to it) or the same content under two
     names: merged, its rows would be doubled and its per-image time summed twice."""
@@ -416,7 +401,7 @@ def _refuse_repeated_inputs(paths: Sequence[Path]) -> None:
             raise ValueError(f"{path}: given twice (also as {files[identity]}); each input must be merged once")
         files[identity] = path
         if path.is_file():
-            content = (info.st_size, _content_sha256(path))
+            content = (info.st_size, file_sha256(path))
             if content in contents:
                 raise ValueError(f"{path}: same content as {contents[content]}; merging a file with a copy of "
                                  "itself would double its rows and its per-image time")

@@ -9,8 +9,8 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "hipose_bop"
 
 FLOORS = {
-    "atomic": 0, "config_loading": 0, "bounded_read": 0,
-    "geometry": 1, "dataset_registry": 1, "results": 1, "detections": 1, "cameras": 1,
+    "atomic": 0, "config_loading": 0, "bounded_read": 0, "file_io": 0, "deprecation": 0,
+    "geometry": 1, "dataset_registry": 1, "results": 1, "detections": 1, "cameras": 1, "visibility": 1,
     "render": 2,
     "data": 3, "encoding": 3,
     "metrics": 4, "solvers": 4, "model": 4, "synth": 4,
@@ -19,6 +19,7 @@ FLOORS = {
 }
 # Same-floor imports that ARCHITECTURE.md allows (importer -> imported).
 SAME_FLOOR_ALLOWED = {
+    ("file_io", "bounded_read"),  # the readers read bytes under the input size cap
     ("encoding", "data"),  # encoding a dataset reads it through the BOP reader
     ("solvers", "metrics"),  # compare-solvers scores with ADD(-S)
     ("pipeline", "eval"),  # a run ends with the BOP evaluation
@@ -70,6 +71,92 @@ def test_imports_only_point_down() -> None:
             if up or sideways:
                 violations.append(f"{path.relative_to(PACKAGE.parent)} imports {module}")
     assert not violations, "imports that break the floors:\n" + "\n".join(sorted(set(violations)))
+
+
+# ------------------------------------------------------------------------ no circles inside a package
+
+def _package_modules(root: Path) -> dict[str, Path]:
+    """{dotted module name: file} of a package folder (``pkg/__init__.py`` is ``pkg``)."""
+    modules = {}
+    for path in root.rglob("*.py"):
+        parts = list(path.relative_to(root.parent).with_suffix("").parts)
+        modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
+    return modules
+
+
+def _module_dependencies(name: str, path: Path, modules: dict[str, Path]) -> set[str]:
+    """The package's modules that ``name`` imports: every import statement, module-level or lazy (inside
+    a function), absolute or relative; ``from pkg import x`` is module ``pkg.x`` when there is one."""
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            targets = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = ".".join(package[: len(package) - node.level + 1] + [node.module or ""] if node.level
+                            else [node.module or ""]).strip(".")
+            targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base for alias in node.names]
+        else:
+            continue
+        for target in targets:
+            while target and target not in modules:  # hipose_bop.model.loading.load_x -> the module
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                found.add(target)
+    return found
+
+
+def _import_cycles(root: Path) -> list[list[str]]:
+    """Import circles among the modules of one package (``<root>.<domain>``), each as its sorted modules
+    (a strongly connected component of the import graph, Tarjan)."""
+    modules = _package_modules(root)
+    graph = {name: {t for t in _module_dependencies(name, path, modules) if t.split(".")[:2] == name.split(".")[:2]}
+             for name, path in modules.items()}
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    cycles: list[list[str]] = []
+
+    def visit(node: str) -> None:
+        index[node] = low[node] = len(index)
+        stack.append(node)
+        for other in graph[node]:
+            if other not in index:
+                visit(other)
+                low[node] = min(low[node], low[other])
+            elif other in stack:
+                low[node] = min(low[node], index[other])
+        if low[node] == index[node]:
+            component = [stack.pop()]
+            while component[-1] != node:
+                component.append(stack.pop())
+            if len(component) > 1:
+                cycles.append(sorted(component))
+
+    for name in sorted(graph):
+        if name not in index:
+            visit(name)
+    return sorted(cycles)
+
+
+def test_no_import_circles_inside_a_package() -> None:
+    cycles = _import_cycles(PACKAGE)
+    assert not cycles, ("modules of one package that import each other (lazy imports count too; move what both "
+                        "need into a module below them):\n" + "\n".join(" <-> ".join(c) for c in cycles))
+
+
+def test_import_circle_scan_finds_a_lazy_circle(tmp_path: Path) -> None:
+    pkg = tmp_path / "fakepkg"
+    (pkg / "model").mkdir(parents=True)
+    for init in (pkg / "__init__.py", pkg / "model" / "__init__.py"):
+        init.write_text("")
+    (pkg / "model" / "loading.py").write_text("from fakepkg.model.shipped import verify\n")
+    (pkg / "model" / "shipped.py").write_text("def build():\n    from . import loading\n")
+    (pkg / "model" / "network.py").write_text("import fakepkg.model.shipped\nfrom .shipped import build\n")
+    (pkg / "other.py").write_text("from fakepkg.model import network\n")  # another package: not a circle
+    assert _import_cycles(pkg) == [["fakepkg.model.loading", "fakepkg.model.shipped"]]
+    (pkg / "model" / "shipped.py").write_text("def build():\n    pass\n")
+    assert _import_cycles(pkg) == []
 
 
 # ------------------------------------------------------------------------ the atomic-write rule

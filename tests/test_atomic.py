@@ -18,6 +18,7 @@ from hipose_bop.atomic import (
     atomic_path,
     atomic_write,
     default_file_mode,
+    dumps_strict,
     remove_stale_temps,
     save_torch_atomic,
     swap_in_folder,
@@ -60,14 +61,30 @@ def test_every_kind_round_trips_with_the_user_mode(tmp_path: Path) -> None:
     assert _leftovers(tmp_path) == [] and _leftovers(tmp_path / "sub") == []
 
 
-def test_strict_json_refuses_nan_and_writes_nothing(tmp_path: Path) -> None:
+def test_strict_json_refuses_nan_on_request_and_writes_nothing(tmp_path: Path) -> None:
     path = tmp_path / "s.json"
     path.write_text("old")
-    with pytest.raises(ValueError, match="Out of range float"):
-        write_json_atomic(path, {"x": float("nan")})
+    with pytest.raises(ValueError, match=r"s\.json:/x: non-finite number nan"):
+        write_json_atomic(path, {"x": float("nan")}, nonfinite="error")
     with pytest.raises(ValueError, match="always writes strict JSON"):
         write_json_atomic(path, {}, allow_nan=True)
+    with pytest.raises(ValueError, match="nonfinite must be"):
+        write_json_atomic(path, {}, nonfinite="raise")  # type: ignore[arg-type]
     assert path.read_text() == "old" and _leftovers(tmp_path) == []
+
+
+def test_strict_json_writes_non_finite_as_null_by_default(tmp_path: Path) -> None:
+    """The package's one JSON rule (dumps_strict): NaN and +-inf become null unless nonfinite="error"."""
+    path = write_json_atomic(tmp_path / "n.json", {"a": [1.0, float("nan")], "b": float("-inf")}, sort_keys=True)
+    assert path.read_text() == '{"a": [1.0, null], "b": null}'
+    assert dumps_strict({"t": np.float32(np.inf), "v": np.arange(2), "ok": np.bool_(True)}) == \
+        '{"t": null, "v": [0, 1], "ok": true}'
+
+
+def test_dumps_strict_is_the_one_rule_of_the_data_layer() -> None:
+    from hipose_bop.data import io
+
+    assert io.dumps_strict is dumps_strict
 
 
 @pytest.mark.parametrize("kind", ["handle", "path", "png", "torch"])

@@ -9,29 +9,28 @@ Rule (allow-list):
 - the paper's LaTeX cannot be redistributed, so ``tests/tables/test_transcription.py`` (which skips,
   with a reason, when it is absent) and ``baselines/README.md`` (which documents that test) may name
   ``../shared/`` (the paper folder next to the checkout);
-- fixture provenance files (``tests/data/ORIGIN.md``, ``tests/data/**/PROVENANCE.md``) may name the
+- fixture provenance files (``tests/fixtures/ORIGIN.md``, ``tests/fixtures/**/PROVENANCE.md``) may name the
   ``../shared/`` path a fixture was copied from, but cite nothing else outside;
-- this test and ``scripts/rewrite_doc_citations.py`` (which rewrites old citations) must spell the
-  forbidden names and are exempt.
+- this test must spell the forbidden names and is exempt.
+
+The old forms were rewritten once (the one-off ``scripts/rewrite_doc_citations.py`` of 0.1.0, since
+deleted); this test keeps them out. A new citation is written by hand as ``docs/<file>.md §N``.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import os
 import re
 import subprocess
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".sh", ".txt", ".cfg", ".ini"}
+TEXT_SUFFIXES = {".py", ".md", ".yaml", ".yml", ".toml", ".sh", ".txt", ".cfg", ".ini", ".json"}
 TEXT_NAMES = {"Makefile"}
 SKIP_DIRS = {".git", ".venv", "__pycache__", "build", "datasets", "results", "runs", ".gl", ".whl"}
-EXEMPT = {"tests/test_standalone.py", "scripts/rewrite_doc_citations.py"}
+EXEMPT = {"tests/test_standalone.py"}
 PAPER_DIR = "../shared/"
 
 OUTSIDE = re.compile(
@@ -39,29 +38,30 @@ OUTSIDE = re.compile(
     r"|\.\./shared/|(?<![\w.-])shared/specs\b|\bspec §|\bspec's\b"
 )
 
-
-def _rewriter() -> ModuleType:
-    """scripts/rewrite_doc_citations.py, loaded by path (scripts/ is not a package)."""
-    name = "rewrite_doc_citations"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-        assert spec is not None and spec.loader is not None
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses look their module up while the class is created
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+# A citation: ``docs/<file>.md §N`` (backticks allowed around the path), optionally a range ``§a-b``
+# and a list of further sections (``, §c``, ``/ §d``, ``and §e``); each section must be a heading.
+_REF = r"(\d+(?:\.\d+)*)"
+CITATION = re.compile(
+    r"(?<![\w/.-])(docs/[\w-]+\.md)`{0,2}\s*§\s*" + _REF + r"(?:\s*[-–]\s*" + _REF + r")?"
+    r"((?:\s*(?:,|/|;|and|or)\s*§\s*\d+(?:\.\d+)*(?:\s*[-–]\s*\d+(?:\.\d+)*)?)*)"
+)
+_MORE = re.compile(r"§\s*" + _REF + r"(?:\s*[-–]\s*" + _REF + r")?")
+HEADING = re.compile(r"^#{1,6}\s+(\d+(?:\.\d+)*)\.?\s", re.MULTILINE)
 
 
-# One spelling of the citation rules: the rewriter's (a copy here would drift from it).
-CITATION, _MORE, HEADING, foreign = (_rewriter().CITATION, _rewriter()._MORE, _rewriter().HEADING,
-                                     _rewriter().foreign)
+def foreign(text: str, start: int) -> bool:
+    """True if the ``docs/...`` path at ``start`` is the BOP toolkit's (e.g. its bop_datasets_format.md)."""
+    return "bop_toolkit" in text[max(0, start - 16):start]
+
+
 DOC_MENTION = re.compile(r"(?<![\w/.-])(docs/[\w-]+\.md)")
 
 
 def _allowed(rel: str, match: str) -> bool:
     if match != PAPER_DIR:
         return False
-    provenance = rel == "tests/data/ORIGIN.md" or (rel.startswith("tests/data/") and rel.endswith("/PROVENANCE.md"))
+    provenance = rel == "tests/fixtures/ORIGIN.md" or (rel.startswith("tests/fixtures/")
+                                                       and rel.endswith("/PROVENANCE.md"))
     return provenance or rel in {"tests/tables/test_transcription.py", "baselines/README.md"}
 
 
@@ -120,8 +120,8 @@ def files() -> dict[str, str]:
 
 def test_no_reference_outside_the_repository(files: dict[str, str]) -> None:
     bad = [hit for rel, text in files.items() if rel not in EXEMPT for hit in outside_references(rel, text)]
-    assert not bad, (f"{len(bad)} reference(s) to files outside the repository (run "
-                     "scripts/rewrite_doc_citations.py --dry-run, then --apply):\n" + "\n".join(bad[:40]))
+    assert not bad, (f"{len(bad)} reference(s) to files outside the repository (cite docs/<file>.md §N "
+                     "instead):\n" + "\n".join(bad[:40]))
 
 
 def test_docs_citations_point_at_existing_headings(files: dict[str, str]) -> None:
@@ -159,7 +159,7 @@ def test_mentioned_docs_exist_and_are_indexed(files: dict[str, str]) -> None:
     ("kept (spec §9.2)", True),
     ("as in the spec's measurement", True),
     ("see docs/method.md §4.3 and docs/install.md §5", False),
-    ("tests/data/specs/hipose_checkpoint_keys_convnext_base.txt", False),
+    ("tests/fixtures/specs/hipose_checkpoint_keys_convnext_base.txt", False),
     ("HiPose paper §3.2 and /shared/datasets", False),
 ])
 def test_outside_pattern(text: str, flagged: bool) -> None:
@@ -169,9 +169,9 @@ def test_outside_pattern(text: str, flagged: bool) -> None:
 def test_paper_folder_allowed_only_where_stated() -> None:
     text = "reads ../shared/paper/hipose_cvpr2024.tex"
     assert not outside_references("tests/tables/test_transcription.py", text)
-    assert not outside_references("tests/data/oracle/bop19/PROVENANCE.md", text)
+    assert not outside_references("tests/fixtures/oracle/bop19/PROVENANCE.md", text)
     assert outside_references("hipose_bop/tables/transcription.py", text)
-    assert outside_references("tests/data/ORIGIN.md", "see hipose.md §9.5")
+    assert outside_references("tests/fixtures/ORIGIN.md", "see hipose.md §9.5")
 
 
 def test_citation_parser_expands_lists_and_ranges() -> None:
@@ -183,24 +183,3 @@ def test_citation_parser_expands_lists_and_ranges() -> None:
     assert "4.3" in (headings("docs/method.md") or set())
     assert "17.15" in (headings("docs/method.md") or set())
 
-
-def test_rewriter_rules_map_every_old_form() -> None:
-    old = ("a (spec hipose.md §8), b `bop_protocol.md` §5.2, c bop_protocol §2, "
-           "d ../shared/specs/environment.md §5.3, e ``hipose.md`` §6.6")
-    new, edits, problems = _rewriter().plan_file("hipose_bop/x.py", old)
-    assert new == ("a (docs/method.md §8), b `docs/bop_rules.md` §5.2, c docs/bop_rules.md §2, "
-                   "d docs/install.md §5.3, e ``docs/method.md`` §6.6")
-    assert edits and not problems
-    assert not outside_references("hipose_bop/x.py", new)
-
-
-def test_rewriter_explicit_targets_exist() -> None:
-    bad = []
-    for rel, entries in _rewriter().EXPLICIT.items():
-        for _old, new, _count in entries:
-            cites = citations(new)
-            assert cites or "§" in new, (rel, new)
-            for _line, doc, sec in cites:
-                if sec not in (headings(doc) or set()):
-                    bad.append(f"{rel}: {new!r} -> {doc} §{sec} missing")
-    assert not bad, "\n".join(bad)

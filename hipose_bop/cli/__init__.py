@@ -56,7 +56,7 @@ _COMMAND_MODULES = (
     "coco",
     "results",
     "visualize",
-    "model",
+    "train",
     "pipeline",
     "tables",
 )

@@ -71,6 +71,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("file", help="detection file (.json or .json.gz)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    # The names of hipose_bop.detections.DETECTION_FORMATS, spelt here because importing the table would load numpy
+    # (tests/detections/test_detection_formats.py checks that this help names every format of it).
     parser.add_argument("--format", default="auto", help="auto (default), dict or coco")
     parser.add_argument("--min-score", type=finite_float, default=None,
                         help="summarise only detections >= this score (a finite number)")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from hipose_bop.atomic import atomic_write
 from hipose_bop.cli import print_json
 from hipose_bop.cli.options import add_datasets_root
 
@@ -35,18 +34,14 @@ def _evaluate(args: argparse.Namespace) -> int:
             print(f"obj {obj_id:3d}: AR {row['ar']:.4f} (VSD {row['ar_vsd']:.4f}, MSSD {row['ar_mssd']:.4f}, "
                   f"MSPD {row['ar_mspd']:.4f}), {row['targets']} targets")
     if args.literature:
-        from hipose_bop.eval.literature import evaluate_literature
+        from hipose_bop.eval.literature import write_literature_report
 
-        min_score = None if args.literature_min_score < 0 else args.literature_min_score
-        lit = evaluate_literature(results, args.datasets_root, dataset=args.dataset, preset=args.literature,
-                                  progress=not args.quiet, image_set=args.image_set, min_score=min_score,
-                                  instances=args.literature_instances)
-        with atomic_write(out / "literature_errors.csv", "w", encoding="utf-8", newline="") as handle:
-            lit.errors.to_csv(handle, index=False)
-        for title, table in (("ADD(-S)<0.1d recall", lit.add_s_recall), ("AUC ADD-S", lit.auc_adds),
-                             ("AUC ADD(-S)", lit.auc_add_s)):
-            cells = ", ".join(f"{o}: {v:.4f}" for o, v in table.per_object.items())
-            print(f"{title} [{args.literature}]: mean {table.mean:.4f}, all {table.pooled:.4f} ({cells})")
+        min_score = None if args.literature_min_score < 0 else args.literature_min_score  # <0: keep all
+        report = write_literature_report(results, args.datasets_root, out, dataset=args.dataset,
+                                         preset=args.literature, progress=not args.quiet, image_set=args.image_set,
+                                         min_score=min_score, instances=args.literature_instances)
+        for line in report.summary_lines():
+            print(line)
     print(f"wrote {path}")
     return 0
 

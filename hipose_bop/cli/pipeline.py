@@ -15,7 +15,7 @@ def _run_config(args: argparse.Namespace, evaluate: bool):
 
     image_set = "test_all" if args.all_images else args.image_set
     return RunConfig(
-        dataset_root=args.datasets_root, dataset=args.dataset, checkpoints=args.checkpoints, out_dir=args.out_dir,
+        datasets_root=args.datasets_root, dataset=args.dataset, checkpoints=args.checkpoints, out_dir=args.out_dir,
         detections=args.detections, detections_dir=args.detections_dir, split=args.split,
         solvers=tuple(args.solvers), method=args.method,
         min_score=None if args.min_score < 0 else args.min_score, top_k=args.top_k, instances=args.instances,
@@ -142,7 +142,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_demo)
 
     p = subparsers.add_parser("reproduce-tables", help="re-run the declared runs and regenerate every paper table")
-    p.add_argument("--runs", type=Path, default=Path("benchmarks/runs.yaml"))
+    p.add_argument("--runs", type=Path, default=None,
+                   help="runs file (default: the package's hipose_bop/configs/runs.yaml)")
     add_datasets_root(p, required=False, default=Path("datasets"))
     p.add_argument("--results", type=Path, default=Path("results"))
     p.add_argument("--reports", type=Path, default=Path("reports"))

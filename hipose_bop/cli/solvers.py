@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
 from hipose_bop.cli.options import add_datasets_root
 
@@ -39,10 +38,10 @@ def _dataset_objects(args: argparse.Namespace):
 
 def _simulated(args: argparse.Namespace, dataset, sim_objects):
     from hipose_bop.solvers.compare import simulate_dataset_predictions
-    from hipose_bop.solvers.simulate import get_preset
+    from hipose_bop.solvers.simulate import SimulationConfig
 
     predictions = simulate_dataset_predictions(
-        dataset, args.split, sim_objects, get_preset(args.preset), args.seed,
+        dataset, args.split, sim_objects, SimulationConfig.preset(args.preset), args.seed,
         use_targets=not args.all_gt, max_instances=args.max_instances,
     )
     if not predictions:
@@ -78,84 +77,23 @@ def _simulate_predictions(args: argparse.Namespace) -> int:
     return 0
 
 
-def _write_json(path: Path, data: object) -> None:
-    from hipose_bop.data.io import atomic_write, dumps_strict
-
-    with atomic_write(path) as handle:  # strict JSON: NaN medians of empty groups become null
-        handle.write(dumps_strict(data, where=str(path), indent=1))
-
-
 def _solver_study(args: argparse.Namespace) -> int:
-    from hipose_bop.data import BopDataset
-    from hipose_bop.solvers import error_stats, study
-    from hipose_bop.solvers.compare import objects_from_dataset
-    from hipose_bop.solvers.simulate import config_to_dict
+    from hipose_bop.solvers.study_report import SolverStudyRequest, write_solver_study
 
-    dataset = BopDataset(args.datasets_root, args.dataset)
-    if args.max_instances is not None and args.max_instances < 1:
-        raise ValueError(f"solver-study --max-instances: must be at least 1; got {args.max_instances}")
-    predictions = study.load_study_predictions(args.predictions, dataset, args.split)
-    if args.max_instances is not None:
-        predictions = predictions[: args.max_instances]
-    solver_objects, sim_objects = objects_from_dataset(dataset, sorted({p.obj_id for p in predictions}),
-                                                       args.encode_missing, args.seed)
-    network = study.run_solver_study(predictions, solver_objects, args.variants, n_boot=args.n_boot, seed=args.seed)
-    out = Path(args.out)
-    report: dict[str, Any] = {"predictions": str(args.predictions), "dataset": str(dataset.path),
-                              "split": args.split, "network": study.study_to_dict(network),
-                              "error_statistics": error_stats.measure_error_statistics(predictions,
-                                                                                        sim_objects).to_dict()}
-    extra = {}
-    if args.fit_predictions is not None:
-        fit_split = args.fit_split or args.split
-        fit_set = study.load_study_predictions(args.fit_predictions, dataset, fit_split)
-        _, fit_objects = objects_from_dataset(dataset, sorted({p.obj_id for p in fit_set}), args.encode_missing,
-                                              args.seed)
-        stats = error_stats.measure_error_statistics(fit_set, fit_objects)
-        config = error_stats.fit_simulation_config(stats, name=args.fit_name)
-        simulated = study.run_solver_study(error_stats.simulate_like(predictions, sim_objects, config, args.seed),
-                                           solver_objects, args.variants, n_boot=args.n_boot, seed=args.seed)
-        extra["fitted simulator"] = simulated
-        if args.per_object:
-            per_object = error_stats.fit_per_object(fit_set, fit_objects, name=args.fit_name)
-            simulated_obj = study.run_solver_study(
-                error_stats.simulate_like(predictions, sim_objects, per_object, args.seed), solver_objects,
-                args.variants, n_boot=args.n_boot, seed=args.seed)
-            extra["fitted per object"] = simulated_obj
-            report["fit_per_object"] = {"configs": {str(k): config_to_dict(v) for k, v in per_object.items()},
-                                        "simulated": study.study_to_dict(simulated_obj),
-                                        "gaps": study.simulator_gaps(network, simulated_obj)}
-        report["fit"] = {"predictions": str(args.fit_predictions), "split": fit_split,
-                         "statistics": stats.to_dict(), "config": config_to_dict(config),
-                         "simulated": study.study_to_dict(simulated), "gaps": study.simulator_gaps(network, simulated)}
-        _write_json(out / f"{args.fit_name}_simulator.json", {"config": config_to_dict(config),
-                                                               "fitted_on": str(args.fit_predictions)})
-        if args.scale_to_precision is not None:
-            scaled, achieved = error_stats.scale_to_precision(fit_set, fit_objects, config, args.scale_to_precision,
-                                                              args.seed)
-            scaled = type(scaled)(**{**config_to_dict(scaled), "name": args.fit_name + "_scaled"})
-            report["scaled"] = {"target_precision": args.scale_to_precision, "achieved": achieved,
-                                "config": config_to_dict(scaled)}
-            _write_json(out / f"{args.fit_name}_scaled_simulator.json", {"config": config_to_dict(scaled)})
-    _write_json(out / "solver_study.json", report)
-    notes = []
-    if "fit" in report:
-        notes.append(f"fitted simulator: the measured error model of hipose_bop.solvers.simulate, each field set to "
-                     f"the network's statistic on {args.fit_predictions} (fit_simulation_config), simulated on the "
-                     "points and GT poses of the records above (simulate_like)")
-    if "fitted per object" in extra:
-        notes.append("fitted per object: the same, one fit per object (fit_per_object)")
-    markdown = study.study_to_markdown(network, study.paper_numbers(args.baselines), args.column, extra, notes)
-    from hipose_bop.data.io import atomic_write
+    baselines = args.baselines
+    if baselines is None:
+        from hipose_bop.tables.baselines import default_baselines_dir
 
-    with atomic_write(out / "solver_study.md") as handle:
-        handle.write(markdown)
-    print(markdown)
-    if "fit" in report:
-        gaps = report["fit"]["gaps"]
-        print(f"fitted simulator vs network: max |gap| {gaps['max_abs_gap_pts']:.2f} points "
-              f"({'within' if gaps['within'] else 'NOT within'} {gaps['tolerance_pts']})")
-    print(f"wrote {out / 'solver_study.json'}, {out / 'solver_study.md'}")
+        baselines = default_baselines_dir()
+    written = write_solver_study(SolverStudyRequest(
+        predictions=args.predictions, datasets_root=args.datasets_root, dataset=args.dataset, out=args.out,
+        baselines=baselines, split=args.split, variants=args.variants, n_boot=args.n_boot, seed=args.seed,
+        max_instances=args.max_instances, column=args.column, fit_predictions=args.fit_predictions,
+        fit_split=args.fit_split, fit_name=args.fit_name, per_object=args.per_object,
+        scale_to_precision=args.scale_to_precision, encode_missing=args.encode_missing))
+    print(written.markdown)
+    for line in written.summary_lines():
+        print(line)
     return 0
 
 
@@ -198,12 +136,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     st.add_argument("--dataset", required=True)
     st.add_argument("--split", default="test", help="split of --predictions (default test)")
     st.add_argument("--out", type=Path, required=True, help="output folder")
-    st.add_argument("--variants", nargs="+", default=["table1", "hipose_reference", "hipose+icp", "bit_sweep"])
+    # The default set is hipose_bop.solvers.study.STUDY_VARIANTS (not imported here: --help stays fast;
+    # tests/solvers/test_study.py checks that this help text names it).
+    st.add_argument("--variants", nargs="+", default=None,
+                    help="variant names or presets (default: table1 hipose_reference hipose+icp bit_sweep)")
     st.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
     st.add_argument("--seed", type=int, default=0)
     st.add_argument("--max-instances", type=int, default=None)
-    st.add_argument("--baselines", type=Path, default=Path("baselines"),
-                    help="quoted paper tables (default baselines/)")
+    st.add_argument("--baselines", type=Path, default=None,
+                    help="quoted paper tables (default: the repository's baselines/, found from the package)")
     st.add_argument("--column", default="demo network", help="name of the measured column")
     st.add_argument("--fit-predictions", type=Path, default=None,
                     help="predictions to fit the simulator on (e.g. the validation images); validated on --predictions")

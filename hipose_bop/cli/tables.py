@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 # Each command imports what it runs inside its function: start-up stays fast (see hipose_bop.cli).
@@ -11,18 +10,11 @@ from pathlib import Path
 
 def _run(args: argparse.Namespace) -> int:
     # Imported here so other subcommands do not pay for matplotlib.
-    from hipose_bop.tables import build_tables
+    from hipose_bop.tables import build_tables, default_baselines_dir, load_measured_file
 
-    measured = None
-    if args.measured:
-        path = Path(args.measured)
-        if not path.is_file():
-            raise FileNotFoundError(f"measured file not found: {path}")
-        try:
-            measured = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise ValueError(f"{path}: not valid JSON: {error}") from error
-    result = build_tables(args.results, args.baselines, args.reports, measured=measured)
+    measured = load_measured_file(args.measured) if args.measured else None
+    baselines = args.baselines if args.baselines is not None else default_baselines_dir()
+    result = build_tables(args.results, baselines, args.reports, measured=measured)
     for table_id, mode in result.modes.items():
         print(f"{table_id:28s} mode: {mode}")
     print(f"{result.measured_records} measured values; {len(result.files)} files written under {args.reports}/ "
@@ -39,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--results", default="results", help="results folder (reads results/measured/*.json)")
     parser.add_argument("--reports", default="reports", help="output folder (default: reports)")
-    parser.add_argument("--baselines", default="baselines", help="baselines folder (default: baselines)")
+    parser.add_argument("--baselines", default=None,
+                        help="baselines folder (default: the repository's baselines/, found from the package)")
     parser.add_argument("--measured", default=None, help="extra JSON file of measured records (same schema)")
     parser.set_defaults(func=_run)

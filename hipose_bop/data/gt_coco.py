@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 
 from hipose_bop.data.bop import BopDataset
 from hipose_bop.data.io import BopFormatError, file_sha256, load_json, save_json_atomic
+from hipose_bop.deprecation import renamed_keywords
 
 __all__ = [
     "IGNORE_VISIB_FRACT",
@@ -365,8 +366,9 @@ def scene_gt_coco(
     return out
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def write_gt_coco(
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     dataset: str,
     split: str = "test",
     options: GtCocoOptions | None = None,
@@ -381,7 +383,7 @@ def write_gt_coco(
     targets gets a file with no image, as the toolkit writes it.
     """
     opts = options or GtCocoOptions()
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     ds.require_scenewise(split, "scene_gt_coco")
     per_scene = None if opts.use_all_gt else load_split_targets(ds, split, opts.targets_filename)
     scenes = [int(s) for s in (ds.scene_ids(split) if scene_ids is None else scene_ids)]

@@ -7,7 +7,8 @@ Follows ``scripts/calc_gt_info.py`` and ``scripts/calc_gt_masks.py`` (docs/bop_r
 - the W x H centre crop is the full mask; depth images are turned into distance images with integer
   pixel coordinates (``misc.depth_im_to_dist_im_fast``) and the visible mask is
   ``estimate_visib_mask_gt`` in ``bop19`` mode (missing sensor depth counts as visible), delta 15 mm by
-  default (BOP uses 5 mm for ITODD and PBR images);
+  default (BOP uses 5 mm for ITODD and PBR images); both live in :mod:`hipose_bop.visibility`, which VSD
+  uses too, and are re-exported here;
 - boxes are ``misc.calc_2d_bbox``: [x_min, y_min, x_max - x_min, y_max - y_min] (no +1, not clipped),
   and both boxes are [-1, -1, -1, -1] when no pixel is visible;
 - ``visib_fract = px_count_visib / px_count_all`` (0 when the object has no pixel at all).
@@ -29,11 +30,13 @@ from tqdm import tqdm
 from hipose_bop.atomic import move_into_place, swap_in_folder
 from hipose_bop.data.bop import BopDataset, GtInfo, GtInstance
 from hipose_bop.data.io import BopFormatError, atomic_write, save_json_atomic, save_png_atomic
+from hipose_bop.visibility import VISIB_MODES, depth_to_dist_mm, estimate_visib_mask_gt
 
 if TYPE_CHECKING:  # the renderer is imported lazily: creating a GL context is only needed to compute
     from hipose_bop.render import Renderer
 
 __all__ = [
+    "VISIB_MODES",
     "GtInfoResult",
     "depth_to_dist_mm",
     "estimate_visib_mask_gt",
@@ -43,7 +46,6 @@ __all__ = [
     "compute_gt_info_for_split",
 ]
 
-VISIB_MODES = ("bop19", "bop18")
 _NO_BOX = (-1, -1, -1, -1)
 
 
@@ -57,48 +59,6 @@ class GtInfoResult:
     info: GtInfo
     mask: NDArray[np.bool_]
     mask_visib: NDArray[np.bool_]
-
-
-def depth_to_dist_mm(depth_mm: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
-    """Distance from the camera centre (H, W) float64 mm for a depth image (H, W) mm and K (3, 3).
-
-    Same as bop_toolkit ``misc.depth_im_to_dist_im_fast``: pixel coordinates are the *integer* indices
-    (x - cx) / fx, not the centres (docs/bop_rules.md §5.2); 0 stays 0.
-    """
-    depth = np.asarray(depth_mm)
-    K = np.asarray(K, dtype=np.float64)
-    if depth.ndim != 2:
-        raise ValueError(f"depth_to_dist_mm: depth_mm must be (H, W); got {depth.shape}")
-    if K.shape != (3, 3):
-        raise ValueError(f"depth_to_dist_mm: K must be (3, 3); got {K.shape}")
-    xs = (np.arange(depth.shape[1]) - K[0, 2]) / K[0, 0]
-    ys = (np.arange(depth.shape[0]) - K[1, 2]) / K[1, 1]
-    d = depth.astype(np.float64)
-    return np.sqrt((xs[None, :] * d) ** 2 + (ys[:, None] * d) ** 2 + d**2)
-
-
-def estimate_visib_mask_gt(
-    depth_test_mm: ArrayLike, depth_gt_mm: ArrayLike, delta_mm: float, visib_mode: str = "bop19"
-) -> NDArray[np.bool_]:
-    """Visible part (H, W) bool of a rendered GT object, bop_toolkit ``visibility.estimate_visib_mask_gt``.
-
-    bop_toolkit calls it with *distance* images (see :func:`depth_to_dist_mm`); any consistent pair of
-    images (H, W) in mm works. Differences are taken in float32 as bop_toolkit does.
-    ``bop19``: (gt > 0) & ((gt - test <= delta) | (test == 0)) — missing test depth counts as visible.
-    ``bop18``: (gt > 0) & (test > 0) & (gt - test <= delta).
-    """
-    d_test = np.asarray(depth_test_mm)
-    d_gt = np.asarray(depth_gt_mm)
-    if d_test.shape != d_gt.shape or d_test.ndim != 2:
-        raise ValueError(f"estimate_visib_mask_gt: images must both be (H, W); got {d_test.shape} and {d_gt.shape}")
-    if visib_mode not in VISIB_MODES:
-        raise ValueError(f"estimate_visib_mask_gt: visib_mode must be one of {VISIB_MODES}; got {visib_mode!r}")
-    if not delta_mm >= 0:
-        raise ValueError(f"estimate_visib_mask_gt: delta_mm must be >= 0; got {delta_mm}")
-    diff = d_gt.astype(np.float32) - d_test.astype(np.float32)
-    if visib_mode == "bop19":
-        return ((diff <= delta_mm) | (d_test == 0)) & (d_gt > 0)
-    return (diff <= delta_mm) & (d_test > 0) & (d_gt > 0)
 
 
 def calc_2d_bbox(xs: ArrayLike, ys: ArrayLike) -> tuple[int, int, int, int]:

@@ -2,8 +2,8 @@
 ``eval_calc_errors.py`` / ``eval_calc_scores.py`` with ``--eval_mode=detection``, ``score.py``
 ``calc_pose_detection_scores`` / ``calc_ap``, ``pose_matching.py``).
 
-Stage 1 (:func:`compute_detection_error_tables`) runs the BOP19 engine's per-image workers
-(:mod:`hipose_bop.eval.bop19`) with VSD switched off, on the pairs BOP24 needs:
+Stage 1 (:func:`compute_detection_error_tables`) runs the per-image workers of both engines
+(:mod:`hipose_bop.eval.workers`) with VSD switched off, on the pairs BOP24 needs:
 - the images of ``test_targets_bop24.json`` (only their scene_id / im_id count);
 - per image, the 100 estimates with the highest score (stable, file order on ties; 200 for xyzibd),
   as ``inout.load_bop_results(max_num_estimates_per_image=...)`` keeps them;
@@ -21,11 +21,9 @@ an error type averages, over the objects with targets, each object's mean AP ove
 
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,15 +32,21 @@ import pandas as pd
 from numpy.typing import NDArray
 from tqdm import tqdm
 
-from hipose_bop import __version__
 from hipose_bop.atomic import atomic_path
 from hipose_bop.data import BopDataset
-from hipose_bop.data.io import BopFormatError, ensure_writable_dir, save_json_atomic
+from hipose_bop.data.io import BopFormatError, save_json_atomic
 from hipose_bop.dataset_registry import BOP24_MAX_ESTIMATES_DEFAULT, dataset_entry
+from hipose_bop.deprecation import renamed_keywords
+from hipose_bop.metrics.batch import metric_backend_device
 from hipose_bop.results import PoseEstimate, load_bop19_csv
 
-from . import bop19
+from . import error_tables
+from .bop19 import Bop19Config
+from .error_tables import BOP24_ENGINE_VERSION, ErrorTables, error_columns, group_positions, scene_image_widths
+from .error_types import ERROR_TYPES, measurements_of, normalised_errors
+from .inputs import dataset_and_split, require_estimates_on_targets, warn_inputs, warn_untargeted
 from .targets import load_targets_bop24
+from .workers import EstimateGroup, ImageJob, WorkerSetup, auto_workers, iter_image_errors
 
 __all__ = [
     "Bop24Config",
@@ -54,22 +58,19 @@ __all__ = [
     "write_scores_bop24",
 ]
 
-# Bump when the pair selection or the stored columns change (v2: meta holds the input warnings, repeated
-# on a cache hit; refused inputs are never cached).
-ENGINE_VERSION = "bop24-errors-v2"
+ENGINE_VERSION = BOP24_ENGINE_VERSION  # the version of the BOP'24 error tables (part of their cache key)
 
-
-def _grid(start: float, stop: float, step: float) -> tuple[float, ...]:
-    return tuple(float(v) for v in np.arange(start, stop, step))
+# BOP'24 scores these error types (hipose_bop.eval.error_types.ERROR_TYPES), each into its own mAP.
+ERROR_TYPE_NAMES = ("mssd", "mssd_mm", "mspd")
 
 
 @dataclass(frozen=True)
 class Bop24Config:
     """eval_bop24_pose.py parameters: thresholds per error type, visib_gt_min, estimates per image."""
 
-    mssd_ths: tuple[float, ...] = field(default_factory=lambda: _grid(0.05, 0.51, 0.05))  # x diameter
-    mssd_mm_ths: tuple[float, ...] = tuple(float(th) for th in range(2, 21, 2))  # mm
-    mspd_ths: tuple[float, ...] = field(default_factory=lambda: _grid(5, 51, 5))  # px at 640 wide
+    mssd_ths: tuple[float, ...] = ERROR_TYPES["mssd"].default_thresholds  # x diameter
+    mssd_mm_ths: tuple[float, ...] = ERROR_TYPES["mssd_mm"].default_thresholds  # mm
+    mspd_ths: tuple[float, ...] = ERROR_TYPES["mspd"].default_thresholds  # px at 640 wide
     visib_gt_min: float = 0.1
     max_num_estimates_per_image: int | None = None  # None = the toolkit's: 100, 200 for xyzibd
     max_sym_disc_step: float = 0.01
@@ -83,12 +84,6 @@ class Bop24Config:
         return entry.bop24_max_estimates_per_image if entry is not None else BOP24_MAX_ESTIMATES_DEFAULT
 
 
-# (name in scores_bop24.json, error column, thresholds attribute, normalisation)
-_ERROR_TYPES = (("mssd", "mssd_mm", "mssd_ths", "diameter"),
-                ("mssd_mm", "mssd_mm", "mssd_mm_ths", None),
-                ("mspd", "mspd_px", "mspd_ths", "im_width"))
-
-
 @dataclass
 class DetectionScores:
     """BOP24 scores: mAP per error type, AP per (error type, object, threshold), targets per object."""
@@ -100,7 +95,7 @@ class DetectionScores:
     ap: dict[str, dict[int, list[float]]]  # error type -> obj_id -> AP per threshold
     thresholds: dict[str, list[float]]
     num_targets_per_object: dict[int, int]
-    tables: bop19.ErrorTables | None = None
+    tables: ErrorTables | None = None
 
     def bop_json(self) -> dict[str, float]:
         """``scores_bop24.json`` content with the toolkit's keys (bop24_mAP = mean of MSSD and MSPD)."""
@@ -177,8 +172,8 @@ def _average_time(kept: Sequence[tuple[int, PoseEstimate]]) -> float:
 
 
 def _build_jobs(kept: Sequence[tuple[int, PoseEstimate]], image_objs: dict[tuple[int, int], set[int]],
-                skip: set[tuple[int, int, int, int]]) -> list[Any]:
-    """Per-image jobs of the BOP19 workers: kept estimates of objects in the image's GT, minus ``skip``
+                skip: set[tuple[int, int, int, int]]) -> list[ImageJob]:
+    """Per-image jobs of the workers: kept estimates of objects in the image's GT, minus ``skip``
     (scene, im, obj, est_id) already computed. Groups are in est_id order."""
     groups: dict[tuple[int, int, int], list[tuple[int, PoseEstimate]]] = {}
     for est_id, est in kept:
@@ -186,11 +181,11 @@ def _build_jobs(kept: Sequence[tuple[int, PoseEstimate]], image_objs: dict[tuple
         if objs is None or est.obj_id not in objs or (est.scene_id, est.im_id, est.obj_id, est_id) in skip:
             continue
         groups.setdefault((est.scene_id, est.im_id, est.obj_id), []).append((est_id, est))
-    jobs: dict[tuple[int, int], Any] = {}
+    jobs: dict[tuple[int, int], ImageJob] = {}
     for (scene_id, im_id, obj_id), items in sorted(groups.items()):
         items.sort(key=lambda item: item[0])
-        job = jobs.setdefault((scene_id, im_id), bop19._ImageJob(scene_id, im_id, []))
-        job.groups.append(bop19._Group(
+        job = jobs.setdefault((scene_id, im_id), ImageJob(scene_id, im_id, []))
+        job.groups.append(EstimateGroup(
             obj_id=obj_id, est_ids=[i for i, _ in items], scores=[float(e.score) for _, e in items],
             R=np.stack([e.R for _, e in items]), t=np.stack([e.t_mm for _, e in items])))
     return list(jobs.values())
@@ -215,47 +210,38 @@ def _gt_table(ds: BopDataset, split: str, images: Sequence[tuple[int, int]]) -> 
     return pd.DataFrame(rows, columns=["scene_id", "im_id", "gt_id", "obj_id", "visib_fract", "im_rank"])
 
 
-def _cache_key(results_csv: Path, ds: BopDataset, split: str, images: Sequence[tuple[int, int]],
-               obj_ids: Sequence[int], cfg: Bop24Config, allow_non_rotation: bool) -> str:
-    """Content hash of every input of the BOP24 error tables (no depth: MSSD and MSPD only)."""
-    h = hashlib.sha256()
-    bop19.digest_inputs(h, results_csv, ds, split, cfg.targets_filename, obj_ids, images,
-                        with_camera_and_depth=False)
-    h.update(json.dumps([ENGINE_VERSION, bop19.ENGINE_VERSION, __version__, ds.name, split, repr(ds.params),
-                         cfg.max_sym_disc_step, cfg.estimates_per_image(ds.name), allow_non_rotation]).encode())
-    return h.hexdigest()[:20]
-
-
 def _bop19_rows(results_csv: Path, ds: BopDataset, split: str, cache_root: Path, max_sym_disc_step: float,
                 allow_non_rotation: bool) -> pd.DataFrame | None:
     """Error rows of a cached BOP19 table of the same inputs (default BOP19 parameters), if any."""
-    cfg19 = bop19.Bop19Config(max_sym_disc_step=max_sym_disc_step)
+    cfg19 = Bop19Config(max_sym_disc_step=max_sym_disc_step)
     if not (ds.targets_path(cfg19.targets_filename)).is_file():
         return None
     try:
         targets19 = ds.targets_bop19(cfg19.targets_filename)
-        key = bop19._cache_key(results_csv, ds, split, targets19, cfg19, float(ds.params.vsd_delta_mm or 0.0),
-                               allow_non_rotation)
+        key = error_tables.bop19_cache_key(results_csv, ds, split, targets19, cfg19,
+                                           float(ds.params.vsd_delta_mm or 0.0), allow_non_rotation)
     except (BopFormatError, TypeError, ValueError):
         return None
-    tables = bop19._load_cached_tables(cache_root / f"errors_{key}")
+    tables = error_tables.load_cached_tables(error_tables.cache_path(cache_root, key))
     return None if tables is None else tables.errors
 
 
-def _run_jobs(jobs: Sequence[Any], setup: Any, n_workers: int, progress: bool, desc: str) -> list[dict[str, Any]]:
-    """Error rows of the jobs: in this process, or in spawned BOP19 workers (torn down on any error)."""
+def _run_jobs(jobs: Sequence[ImageJob], setup: WorkerSetup, n_workers: int, progress: bool,
+              desc: str) -> list[dict[str, Any]]:
+    """Error rows of the jobs: in this process, or in spawned workers (torn down on any error)."""
     rows: list[dict[str, Any]] = []
     bar = tqdm(total=len(jobs), desc=desc, unit="im", disable=not progress)
-    for r, _ in bop19.iter_image_errors(jobs, setup, {}, n_workers):
+    for r, _ in iter_image_errors(jobs, setup, {}, n_workers):
         rows.extend(r)
         bar.update(1)
     bar.close()
     return rows
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def compute_detection_error_tables(
     results_csv: str | os.PathLike[str],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     *,
     dataset: str | None = None,
     split: str | None = None,
@@ -265,14 +251,14 @@ def compute_detection_error_tables(
     progress: bool = True,
     device: str | None = None,
     allow_non_rotation: bool = False,
-) -> bop19.ErrorTables:
+) -> ErrorTables:
     """Stage 1 of BOP24 (see the module docstring). errors: one row per (estimate, GT of its object)
     with the BOP19 columns (vsd_* NaN); gts: every GT of the target images with visib_fract, im_rank
     and valid (visib_fract >= visib_gt_min); meta as BOP19's plus the BOP24 parameters.
     n_workers: None = automatic (in this process for small submissions: spawning costs seconds)."""
     cfg = config or Bop24Config()
     results_csv = Path(results_csv)
-    ds, split = bop19.dataset_and_split(results_csv, dataset_root, dataset, split)
+    ds, split = dataset_and_split(results_csv, datasets_root, dataset, split)
     dataset = ds.name
     images = load_targets_bop24(ds.targets_path(cfg.targets_filename))
     gts = _gt_table(ds, split, images)
@@ -289,32 +275,31 @@ def compute_detection_error_tables(
 
     cache_path = cache_root = None
     if cache_dir is not None:
-        cache_root = ensure_writable_dir(cache_dir, "evaluation cache folder")
-        bop19._clean_stale_tmp(cache_root)
-        key = _cache_key(results_csv, ds, split, images, obj_ids, cfg, allow_non_rotation)
-        cache_path = cache_root / f"errors_{key}"
-        cached = bop19._load_cached_tables(cache_path)
+        cache_root = error_tables.cache_root(cache_dir)
+        key = error_tables.bop24_cache_key(results_csv, ds, split, images, obj_ids, cfg.targets_filename,
+                                           cfg.max_sym_disc_step, cfg.estimates_per_image(ds.name), allow_non_rotation)
+        cache_path = error_tables.cache_path(cache_root, key)
+        cached = error_tables.load_cached_tables(cache_path)
         if cached is not None:
-            bop19._warn(results_csv, cached.meta.get("warnings", []))
+            warn_inputs(results_csv, cached.meta.get("warnings", []))
             return cached
 
     estimates = load_bop19_csv(results_csv, allow_non_rotation=allow_non_rotation)
-    bop19.require_estimates_on_targets(estimates, images, results_csv, split, ds.targets_path(cfg.targets_filename))
+    require_estimates_on_targets(estimates, images, results_csv, split, ds.targets_path(cfg.targets_filename))
     # Unknown objects and images outside the targets are ignored, as by the toolkit, with a warning.
-    input_warnings = bop19._warn_untargeted(estimates, [bop19._ImageJob(s, i, []) for s, i in images],
-                                            ds.params.obj_ids or list(info), results_csv)
+    input_warnings = warn_untargeted(estimates, images, ds.params.obj_ids or list(info), results_csv)
     max_per_image = cfg.estimates_per_image(dataset)
     kept = _select_estimates(estimates, max_per_image)
     cap = _cap_message(estimates, kept, max_per_image)
     if cap is not None:
         input_warnings.append(cap)
-        bop19._warn(results_csv, [cap])
+        warn_inputs(results_csv, [cap])
     average_time = _average_time(kept)
     wanted = {(e.scene_id, e.im_id, e.obj_id, i) for i, e in kept
               if e.obj_id in image_objs.get((e.scene_id, e.im_id), ())}
 
     # Reuse: estimates a cached BOP19 table already compared with every GT of their object.
-    reused = pd.DataFrame(columns=bop19._error_columns(len(bop19.Bop19Config().vsd_taus)))
+    reused = pd.DataFrame(columns=error_columns(Bop19Config().vsd_taus))
     if cache_root is not None:
         rows19 = _bop19_rows(results_csv, ds, split, cache_root, cfg.max_sym_disc_step, allow_non_rotation)
         if rows19 is not None and len(rows19):
@@ -328,13 +313,13 @@ def compute_detection_error_tables(
     for gt_key in zip(gts["scene_id"], gts["im_id"], gts["obj_id"]):
         gt_counts[gt_key] = gt_counts.get(gt_key, 0) + 1
     n_pairs = sum(len(g.est_ids) * gt_counts.get((j.scene_id, j.im_id, g.obj_id), 0) for j in jobs for g in j.groups)
-    workers = bop19._auto_workers(n_workers, len(jobs), n_pairs, with_vsd=False)
-    cfg19 = bop19.Bop19Config(max_sym_disc_step=cfg.max_sym_disc_step)
-    setup = bop19._WorkerSetup(str(dataset_root), dataset, split, cfg19, float(ds.params.vsd_delta_mm or 0.0), None,
-                               bop19.metric_backend_device(device), compute_vsd=False)
+    workers = auto_workers(n_workers, len(jobs), n_pairs, with_vsd=False)
+    cfg19 = Bop19Config(max_sym_disc_step=cfg.max_sym_disc_step)
+    setup = WorkerSetup(str(datasets_root), dataset, split, cfg19, float(ds.params.vsd_delta_mm or 0.0), None,
+                        metric_backend_device(device), measurements=measurements_of(ERROR_TYPE_NAMES))
     rows = _run_jobs(jobs, setup, workers, progress, f"BOP24 errors {dataset}/{split}")
 
-    columns = bop19._error_columns(len(setup.config.vsd_taus))
+    columns = error_columns(setup.config.vsd_taus)
     frames = [pd.DataFrame(rows, columns=columns)] + ([reused[columns]] if len(reused) else [])
     errors = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
     errors = errors.sort_values(["scene_id", "im_id", "obj_id", "est_id", "gt_id"], kind="stable")
@@ -344,7 +329,7 @@ def compute_detection_error_tables(
         "dataset": dataset,
         "split": split,
         "im_width": int(ds.params.im_size[0]),
-        "im_widths": bop19.scene_image_widths(ds, split, sorted({s for s, _ in images})),
+        "im_widths": scene_image_widths(ds, split, sorted({s for s, _ in images})),
         "diameters": {int(o): float(i.diameter_mm) for o, i in info.items()},
         "obj_ids": [int(o) for o in ds.params.obj_ids] or sorted(info),
         "average_time_per_image": average_time,
@@ -354,9 +339,9 @@ def compute_detection_error_tables(
         "visib_gt_min": cfg.visib_gt_min,
         "warnings": input_warnings,  # repeated on a cache hit, prefixed with the results file
     }
-    tables = bop19.ErrorTables(errors, gts, meta)
+    tables = ErrorTables(errors, gts, meta)
     if cache_path is not None:
-        bop19._save_tables_atomic(cache_path, tables)
+        error_tables.save_tables_atomic(cache_path, tables)
     return tables
 
 
@@ -397,7 +382,7 @@ def _greedy_assign(scores: NDArray[np.float64], errors: NDArray[np.float64],
     return out
 
 
-def score_detection_tables(tables: bop19.ErrorTables, config: Bop24Config | None = None) -> DetectionScores:
+def score_detection_tables(tables: ErrorTables, config: Bop24Config | None = None) -> DetectionScores:
     """Stage 2 of BOP24 (see the module docstring): AP per error type, object and threshold, and mAPs."""
     cfg = config or Bop24Config()
     err, gts, meta = tables.errors, tables.gts, tables.meta
@@ -409,7 +394,7 @@ def score_detection_tables(tables: bop19.ErrorTables, config: Bop24Config | None
     num_targets = {o: int((g_valid & (g_obj == o)).sum()) for o in obj_ids}
 
     # One entry per estimate: its group, score and order key (score desc; ties by targets order, est_id).
-    groups = bop19._group_positions(err, ["scene_id", "im_id", "obj_id"], sort=True)
+    groups = group_positions(err, ["scene_id", "im_id", "obj_id"], sort=True)
     est_obj: list[int] = []
     est_score: list[float] = []
     est_rank: list[tuple[int, int]] = []
@@ -434,18 +419,15 @@ def score_detection_tables(tables: bop19.ErrorTables, config: Bop24Config | None
     base = sorted(range(len(est_obj)), key=lambda k: est_rank[k])
     order = np.array(sorted(base, key=lambda k: est_score[k], reverse=True), dtype=np.int64)
 
-    diam = err["obj_id"].map(meta["diameters"]).to_numpy(dtype=np.float64) if len(err) else np.zeros(0)
     ap: dict[str, dict[int, list[float]]] = {}
     thresholds: dict[str, list[float]] = {}
     maps: dict[str, float] = {}
-    for kind, column, ths_attr, norm in _ERROR_TYPES:
-        ths = np.asarray(getattr(cfg, ths_attr), dtype=np.float64)
+    for error_type in (ERROR_TYPES[name] for name in ERROR_TYPE_NAMES):
+        kind = error_type.name
+        ths = np.asarray(error_type.thresholds(cfg), dtype=np.float64)
         thresholds[kind] = [float(t) for t in ths]
-        values = err[column].to_numpy(dtype=np.float64) if len(err) else np.zeros(0)
-        if norm == "diameter":
-            values = values / diam  # division like eval_calc_scores (not times 1/d: last-bit equal)
-        elif norm == "im_width":
-            values = bop19.mspd_scale(meta, err["scene_id"] if len(err) else []) * values
+        [(column, _)] = error_type.columns()  # one AP set per error type: a single-column measurement
+        values = normalised_errors(error_type, column, err, meta)
         tp = np.zeros((len(ths), len(est_obj)), dtype=bool)
         ignore = np.zeros((len(ths), len(est_obj)), dtype=bool)
         for sl, idx, (est_pos, gt_pos), rows in group_slices:
@@ -502,9 +484,10 @@ def write_scores_bop24(scores: DetectionScores, out_dir: str | os.PathLike[str])
     return out / "scores_bop24.json"
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def evaluate_bop24(
     results_csv: str | os.PathLike[str],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     *,
     dataset: str | None = None,
     split: str | None = None,
@@ -516,7 +499,7 @@ def evaluate_bop24(
     allow_non_rotation: bool = False,
 ) -> DetectionScores:
     """Full BOP24 6D detection evaluation of a BOP19-format results CSV (``eval_bop24_pose.py``)."""
-    tables = compute_detection_error_tables(results_csv, dataset_root, dataset=dataset, split=split,
+    tables = compute_detection_error_tables(results_csv, datasets_root, dataset=dataset, split=split,
                                             config=config, n_workers=n_workers, cache_dir=cache_dir,
                                             progress=progress, device=device,
                                             allow_non_rotation=allow_non_rotation)

@@ -71,6 +71,7 @@ from hipose_bop.data.gt_coco import (
     load_split_targets,
     scene_gt_coco,
 )
+from hipose_bop.deprecation import renamed_keywords
 from hipose_bop.detections import Detection, DetectionFormatError, DetectionSet, load_detections
 from hipose_bop.results import parse_result_filename
 
@@ -396,9 +397,10 @@ def _per_object(coco_eval: Any) -> dict[int, dict[str, float]]:
     return out
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def evaluate_coco_detections(
     dets: DetectionSet,
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     dataset: str,
     split: str,
     config: CocoConfig | None = None,
@@ -413,7 +415,7 @@ def evaluate_coco_detections(
     cfg = config or CocoConfig()
     if gt_source not in ("auto", "file", "compute"):
         raise ValueError(f"gt_source must be 'auto', 'file' or 'compute', got {gt_source!r}")
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     validate_coco_detections(dets, ds, split, cfg.ann_type)
     targets_org = load_split_targets(ds, split, cfg.targets_filename)
 
@@ -478,7 +480,7 @@ def evaluate_coco_detections(
                       source=dets.source, per_object_n_gt=n_gt)
 
 
-def _resolve(results: Path, dataset: str | None, split: str | None, root: Path) -> tuple[str, str, str]:
+def _resolve(results: Path, dataset: str | None, split: str | None, datasets_root: Path) -> tuple[str, str, str]:
     name = None
     try:
         name = parse_result_filename(results)
@@ -486,16 +488,17 @@ def _resolve(results: Path, dataset: str | None, split: str | None, root: Path) 
         if dataset is None:
             raise
     dataset = dataset or name.dataset  # type: ignore[union-attr]  # name is set unless dataset was given
-    ds = BopDataset(root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     if split is None:
         split = ds.resolve_split(name.split if name else None, name.split_type if name else None)
     result_name = results.name.split(".")[0]
     return dataset, split, result_name
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def evaluate_coco(
     results: str | os.PathLike[str],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     ann_type: str = "bbox",
     dataset: str | None = None,
     split: str | None = None,
@@ -508,9 +511,9 @@ def evaluate_coco(
     """
     results = Path(results)
     cfg = config or CocoConfig(ann_type=ann_type)
-    dataset, split, _ = _resolve(results, dataset, split, Path(dataset_root))
+    dataset, split, _ = _resolve(results, dataset, split, Path(datasets_root))
     dets = load_detections(results)
-    return evaluate_coco_detections(dets, dataset_root, dataset, split, cfg, gt_source)
+    return evaluate_coco_detections(dets, datasets_root, dataset, split, cfg, gt_source)
 
 
 def scores_filename(config: CocoConfig) -> str:
@@ -538,9 +541,10 @@ def _detector_name(path: Path) -> str:
     return path.name.split(".")[0]
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def compare_detections(
     files: Sequence[str | os.PathLike[str]],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     dataset: str | None = None,
     split: str | None = None,
     config: CocoConfig | None = None,
@@ -562,18 +566,18 @@ def compare_detections(
     if dataset is None:
         for path in paths:
             try:
-                dataset, split, _ = _resolve(path, None, split, Path(dataset_root))
+                dataset, split, _ = _resolve(path, None, split, Path(datasets_root))
                 break
             except ValueError:
                 continue
         else:
             raise ValueError(f"{paths[0]}: no file name is METHOD_DATASET-SPLIT.json; give --dataset")
     elif split is None:
-        split = BopDataset(dataset_root, dataset).params.test_split
+        split = BopDataset(datasets_root, dataset).params.test_split
     rows = []
     obj_ids: set[int] = set()
     for i, path in enumerate(paths):
-        scores = evaluate_coco_detections(load_detections(path), dataset_root, dataset, split, cfg, gt_source)
+        scores = evaluate_coco_detections(load_detections(path), datasets_root, dataset, split, cfg, gt_source)
         obj_ids |= {o for o, n in scores.per_object_n_gt.items() if n > 0}
         rows.append({"name": names[i] if names else _detector_name(path), "source": str(path),
                      "scores": scores.scores, "per_object": {int(o): v["AP"] for o, v in scores.per_object.items()},

@@ -15,7 +15,8 @@ top ``inst_count`` of them (BOP rule; LM-O has one instance per object, so this 
 assigned greedily (by score) to the GT instances of the object with the smallest ADD(-S); a GT
 without an estimate gets an infinite error (HiPose counts failures as 10000 mm, which is the same
 for both metrics). Vertices come from ``models/`` like HiPose (``model_kind="full"``), falling back
-to ``models_eval/``.
+to ``models_eval/``. The recall and AUC maths is :mod:`hipose_bop.metrics.add_s_auc`;
+:func:`write_literature_report` is ``hipose-bop evaluate --literature`` (the errors CSV and the summary).
 """
 
 from __future__ import annotations
@@ -28,10 +29,12 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from hipose_bop.atomic import atomic_write
 from hipose_bop.data import BopDataset
 from hipose_bop.data.bop import Target
 from hipose_bop.data.io import read_text
-from hipose_bop.metrics.literature import (
+from hipose_bop.deprecation import renamed_keywords
+from hipose_bop.metrics.add_s_auc import (
     SYMMETRIC_PRESETS,
     ObjectTable,
     add_recall_table,
@@ -41,8 +44,8 @@ from hipose_bop.metrics.literature import (
 from hipose_bop.metrics.pose_error import PointModel, add, adi
 from hipose_bop.results import load_bop19_csv, parse_result_filename
 
-__all__ = ["IMAGE_SETS", "INSTANCE_RULES", "LiteratureResult", "evaluate_literature", "read_keyframes",
-           "resolve_image_set", "image_set_label"]
+__all__ = ["IMAGE_SETS", "INSTANCE_RULES", "LiteratureResult", "LiteratureReport", "evaluate_literature",
+           "read_keyframes", "resolve_image_set", "image_set_label", "write_literature_report"]
 
 IMAGE_SETS = ("bop19", "test_all", "keyframe")
 INSTANCE_RULES = ("inst_count", "all")
@@ -110,9 +113,10 @@ class LiteratureResult:
     instances: str = "inst_count"
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def evaluate_literature(
     results_csv: str | os.PathLike[str],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     dataset: str | None = None,
     split: str | None = None,
     preset: str = "paper",
@@ -130,7 +134,7 @@ def evaluate_literature(
     results_csv = Path(results_csv)
     if dataset is None:
         dataset = parse_result_filename(results_csv).dataset
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     split = split or ds.params.test_split
     # Datasets without a published symmetric set (e.g. the demo) use their models_info symmetries.
     sym = set(symmetric_obj_ids(dataset, preset) if dataset in SYMMETRIC_PRESETS[preset]
@@ -183,3 +187,42 @@ def evaluate_literature(
         min_score=min_score,
         instances=instances,
     )
+
+
+@dataclass(frozen=True)
+class LiteratureReport:
+    """What :func:`write_literature_report` wrote: the evaluation and its errors CSV."""
+
+    result: LiteratureResult
+    errors_csv: Path
+
+    def summary_lines(self) -> list[str]:
+        """One line per table: mean over objects, pooled over instances, and every object."""
+        lines = []
+        for title, table in (("ADD(-S)<0.1d recall", self.result.add_s_recall), ("AUC ADD-S", self.result.auc_adds),
+                             ("AUC ADD(-S)", self.result.auc_add_s)):
+            cells = ", ".join(f"{o}: {v:.4f}" for o, v in table.per_object.items())
+            lines.append(f"{title} [{self.result.preset}]: mean {table.mean:.4f}, all {table.pooled:.4f} ({cells})")
+        return lines
+
+
+@renamed_keywords(dataset_root="datasets_root")
+def write_literature_report(
+    results_csv: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    dataset: str | None = None,
+    preset: str = "paper",
+    progress: bool = True,
+    image_set: str = "bop19",
+    min_score: float | None = ORIGINAL_MIN_SCORE,
+    instances: str = "inst_count",
+) -> LiteratureReport:
+    """:func:`evaluate_literature` of a results CSV, its per-GT errors written to
+    ``out_dir/literature_errors.csv``."""
+    result = evaluate_literature(results_csv, datasets_root, dataset=dataset, preset=preset, progress=progress,
+                                 image_set=image_set, min_score=min_score, instances=instances)
+    path = Path(out_dir) / "literature_errors.csv"
+    with atomic_write(path, "w", encoding="utf-8", newline="") as handle:
+        result.errors.to_csv(handle, index=False)
+    return LiteratureReport(result, path)

@@ -58,6 +58,7 @@ from hipose_bop.atomic import write_gzip_atomic, write_text_atomic
 from hipose_bop.data import BopDataset, load_json
 from hipose_bop.data.gt_coco import bbox_from_binary_mask, binary_mask_to_rle, gt_coco_path
 from hipose_bop.data.io import BopFormatError, dumps_strict
+from hipose_bop.deprecation import renamed_keywords
 from hipose_bop.eval.targets import load_targets_bop24
 from hipose_bop.geometry import axis_angle_to_matrix
 from hipose_bop.results import PoseEstimate, save_bop19_csv_atomic
@@ -324,8 +325,9 @@ def _coco_text(records: list[dict[str, Any]], where: str) -> str:
 # ------------------------------------------------------------------------------------ writer
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def write_results_from_gt(
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     dataset: str,
     out_dir: str | os.PathLike[str],
     options: PoseFromGt | CocoFromGt | None = None,
@@ -342,7 +344,7 @@ def write_results_from_gt(
     """
     opts = options if options is not None else PoseFromGt()
     _check_method(method)
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     split = resolve_split(ds, split)
     path = Path(out_dir) / results_filename(ds, split, opts, method)
     if isinstance(opts, PoseFromGt):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError, load_json, save_json_atomic
+from hipose_bop.deprecation import renamed_keywords
 
 __all__ = [
     "TARGETS_FILENAMES",
@@ -85,13 +86,14 @@ def enumerate_targets_bop24(ds: BopDataset, split: str, min_visib_fract: float =
     return [{"im_id": im_id, "scene_id": scene_id} for scene_id, im_id in seen]
 
 
-def write_targets(dataset_root: str | os.PathLike[str], dataset: str, task: str = "bop19",
+@renamed_keywords(dataset_root="datasets_root")
+def write_targets(datasets_root: str | os.PathLike[str], dataset: str, task: str = "bop19",
                   split: str | None = None, min_visib_fract: float = 0.1,
                   out: str | os.PathLike[str] | None = None) -> Path:
     """Write the targets file of ``task`` ("bop19" | "bop24"), by default into the dataset folder."""
     if task not in TARGETS_FILENAMES:
         raise ValueError(f"targets task must be one of {sorted(TARGETS_FILENAMES)}; got {task!r}")
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     split = split or ds.params.test_split
     if split == "test" and ds.params.test_split != "test":
         split = ds.params.test_split  # e.g. tless: test -> test_primesense, the toolkit's default split type

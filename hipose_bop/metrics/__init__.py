@@ -1,7 +1,6 @@
 """BOP pose errors, symmetry transformations and literature metrics (layer 4)."""
 
-from hipose_bop.metrics.batch import add_batch, adi_batch, mspd_batch, mssd_batch, re_batch, te_batch
-from hipose_bop.metrics.literature import (
+from hipose_bop.metrics.add_s_auc import (
     SYMMETRIC_PRESETS,
     ObjectTable,
     add_recall_table,
@@ -9,6 +8,7 @@ from hipose_bop.metrics.literature import (
     auc_table,
     symmetric_obj_ids,
 )
+from hipose_bop.metrics.batch import add_batch, adi_batch, mspd_batch, mssd_batch, re_batch, te_batch
 from hipose_bop.metrics.pose_error import (
     DepthRenderer,
     PointModel,

@@ -344,6 +344,173 @@ def _cells_estimate(pts: NDArray[np.float64], lo: NDArray[np.float64], span: NDA
     return min(float(np.prod(np.floor(span / cell) + 2)), 2.0 * occupied * (2.0 * band / cell + 1.0))
 
 
+def _fine_cell(uniq: NDArray[np.float64], lo: NDArray[np.float64], hi: NDArray[np.float64], band: float,
+               cell: float | None) -> float:
+    """The fine cell side [mm]: the given one, else twice the median nearest-neighbour spacing; then
+    enlarged until the dense map and the band's lists fit their memory bounds."""
+    if cell is None:
+        cell = 2.0 * float(np.median(np.asarray(cKDTree(uniq).query(uniq, k=2)[0])[:, 1]))
+    cell = _distance("cell", cell, positive=True)
+    span = hi - lo + 2 * band
+    while (np.prod(np.floor(span / cell) + 2) > _MAX_CELLS
+           or _cells_estimate(uniq, lo, span, cell, band) > _MAX_BAND_CELLS):
+        cell *= 1.25  # memory bound: about 40 bytes per band cell, 4 per dense cell
+    return cell
+
+
+def _tier_levels(cell: float, band: float, far: Sequence[float], lo: NDArray[np.float64],
+                 hi: NDArray[np.float64]) -> list[tuple[int, float]]:
+    """Tiers as (octree level, band [mm]), fine first: level l has cells of side cell * 2^l. A far
+    band no wider than the previous tier's adds nothing and is skipped."""
+    tiers = [(0, band)]
+    for b in sorted(far):
+        if b > tiers[-1][1]:
+            side = max(b / _FAR_RATIO, float(np.prod(hi - lo + 2 * b) / _FAR_CELLS) ** (1 / 3))
+            level = int(np.ceil(np.log2(max(side / cell, 1.0))))
+            tiers.append((max(tiers[-1][0] + 1, level), b))
+    return tiers
+
+
+def _level_band(tiers: list[tuple[int, float]], level: int) -> float:
+    """Band [mm] the lists of an octree level are built for: a tier level keeps its own band; a
+    level between tiers only feeds the finer tier (above the coarsest tier: its band)."""
+    tier_of = dict(tiers)
+    if level in tier_of:
+        return tier_of[level]
+    finer = [b for lv, b in tiers if lv < level]
+    return finer[-1] if level < tiers[-1][0] else tiers[-1][1]
+
+
+@dataclass(frozen=True)
+class _Lattice:
+    """The fine cells every tier is aligned to: corner origin (3,) mm, cells per axis dims (3,),
+    side cell [mm], the box enlargement pad [mm] and the squared-distance margin eps of the filters."""
+
+    origin: NDArray[np.float64]
+    dims: NDArray[np.int64]
+    cell: float
+    pad: float
+    eps: float
+
+
+def _lattice(lo: NDArray[np.float64], hi: NDArray[np.float64], cell: float, band_max: float) -> _Lattice:
+    origin = lo - band_max - 0.5 * cell
+    dims = (np.floor((hi - lo + 2 * band_max) / cell) + 2).astype(np.int64)
+    scale = float(np.max(np.abs(origin)) + np.max(dims) * cell) + 1.0  # bounds every |coordinate|
+    # pad covers the rounding of a query's cell index; eps is far above the ~1e-16 scale^2 rounding.
+    return _Lattice(origin, dims, cell, 1e-9 * scale, 1e-12 * scale * scale)
+
+
+_Lists = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int32]]  # cells (K, 3), CSR offs, cands
+
+
+def _coarsest_lists(uniq: NDArray[np.float64], lat: _Lattice, top: int,
+                    band: float) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int32], NDArray[np.float64]]:
+    """Lists of the coarsest level ``top``: the children of virtual 2x2x2 parents that list every point
+    (one parent at a time), with their squared distances to the points."""
+    coarse = -(-lat.dims // (1 << top))
+    parents = np.indices(tuple(int(n) for n in -(-coarse // 2))).reshape(3, -1).T.astype(np.int64)
+    every = (np.array([0, len(uniq)], dtype=np.int64), np.arange(len(uniq), dtype=np.int32), np.zeros(1))
+    size = lat.cell * (1 << top)
+    b2 = band**2
+    parts = [_refine(uniq, parents[p : p + 1], *every, lat.origin, size, coarse, b2, lat.pad, lat.eps, _N_DOMINATORS)
+             for p in range(len(parents))]
+    ijk = np.concatenate([part[0] for part in parts])
+    offs = np.concatenate([[0], np.cumsum(np.concatenate([np.diff(part[1]) for part in parts]))])
+    cands = np.concatenate([part[2] for part in parts])
+    near2 = np.concatenate([part[3] for part in parts])
+    return ijk, offs, cands, near2
+
+
+def _octree_lists(uniq: NDArray[np.float64], lat: _Lattice, tiers: list[tuple[int, float]]) -> dict[int, _Lists]:
+    """Candidate lists of every tier's level, built coarse to fine: the coarsest level has at most 8
+    cells per axis (or is the coarsest tier's), each next level splits its parents' lists."""
+    top = max(tiers[-1][0], int(np.ceil(np.log2(max(int(lat.dims.max()), 1) / 8.0))))
+    tier_levels = {level for level, _ in tiers}
+    ijk, offs, cands, near2 = _coarsest_lists(uniq, lat, top, _level_band(tiers, top))
+    kept = {top: (ijk, offs, cands)} if top in tier_levels else {}
+    for level in range(top - 1, -1, -1):
+        ijk, offs, cands, near2 = _refine(uniq, ijk, offs, cands, near2, lat.origin, lat.cell * (1 << level),
+                                          -(-lat.dims // (1 << level)), _level_band(tiers, level) ** 2, lat.pad,
+                                          lat.eps, _N_DOMINATORS)
+        if level in tier_levels:
+            kept[level] = (ijk, offs, cands)
+    return kept
+
+
+_TierLists = tuple[int, float, NDArray[np.int64], NDArray[np.int64], NDArray[np.int32]]  # level, band, lists
+
+
+def _within_budget(parts: list[_TierLists], model_bytes: int) -> list[_TierLists]:
+    """The tiers kept under ``_MAX_BYTES`` (with the points and model rows, model_bytes each): far tiers
+    are optional (the fallback is exact), so the largest are dropped first; the fine tier always stays."""
+    parts = list(parts)
+    sizes = [4 * (int(np.prod(ijk.max(0) - ijk.min(0) + 1)) + len(offs) + len(cands))
+             for _, _, ijk, offs, cands in parts]
+    while len(parts) > 1 and sum(sizes) + 2 * model_bytes > _MAX_BYTES:
+        drop = 1 + int(np.argmax(sizes[1:]))
+        del parts[drop], sizes[drop]
+    return parts
+
+
+@dataclass(frozen=True)
+class _PackedTiers:
+    """Every tier in the arrays :class:`NearestGrid` holds (see its docstring); cands index the
+    distinct points in their input (np.unique) order."""
+
+    cells: NDArray[np.float64]
+    bands: NDArray[np.float64]
+    origins: NDArray[np.float64]
+    dims: NDArray[np.int64]
+    bases: NDArray[np.int64]
+    slots: NDArray[np.int64]
+    cmap: NDArray[np.int32]
+    offs: NDArray[np.int32]
+    cands: NDArray[np.int32]
+
+    def lookup_args(self) -> tuple:
+        """The cell-lookup arguments of ``_slots_of`` / ``_slot`` after the queries."""
+        return self.origins, 1.0 / self.cells, self.dims, self.bases, self.cmap
+
+
+def _packed_tiers(parts: list[_TierLists], lat: _Lattice) -> _PackedTiers:
+    """One dense map per tier over the bounding box of its cells; one CSR for every tier."""
+    t_cells, t_bands, t_origins, t_dims, t_bases, t_slots, maps, all_offs, all_cands = ([] for _ in range(9))
+    n_slots = n_cands = n_map = 0
+    for level, b, ijk, offs, cands in parts:
+        first, last = ijk.min(0), ijk.max(0) + 1
+        size = lat.cell * (1 << level)
+        t_cells.append(size)
+        t_bands.append(b)
+        t_origins.append(lat.origin + first * size)
+        t_dims.append(last - first)
+        t_bases.append(n_map)
+        t_slots.append(n_slots)
+        maps.append(_dense_map(ijk - first, last - first, n_slots))
+        all_offs.append(offs[:-1] + n_cands)
+        all_cands.append(cands)
+        n_map += len(maps[-1])
+        n_slots += len(ijk)
+        n_cands += len(cands)
+    if n_cands >= 2**31 - 1:
+        raise ValueError("candidate lists exceed int32 indexing; pass a smaller band or far_bands")
+    return _PackedTiers(np.array(t_cells), np.array(t_bands), np.array(t_origins), np.array(t_dims, dtype=np.int64),
+                        np.array(t_bases, dtype=np.int64), np.array(t_slots + [n_slots]), np.concatenate(maps),
+                        np.concatenate(all_offs + [[n_cands]]).astype(np.int32), np.concatenate(all_cands))
+
+
+def _memory_order(uniq: NDArray[np.float64], arr: NDArray[np.float64], packed: _PackedTiers,
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int32]]:
+    """The points and the model rows ordered by their cell's slot (the lists are in octree order,
+    children after their parent), so that consecutive queries touch neighbouring memory; and the
+    candidate lists renumbered to that point order."""
+    perm = np.argsort(_slots_of(uniq, *packed.lookup_args()), kind="stable")
+    rank = np.empty(len(perm), dtype=np.int32)
+    rank[perm] = np.arange(len(perm), dtype=np.int32)
+    model = arr[np.argsort(_slots_of(arr, *packed.lookup_args()), kind="stable")]
+    return np.ascontiguousarray(uniq[perm]), np.ascontiguousarray(model), rank[packed.cands]
+
+
 @dataclass
 class NearestGrid:
     """Exact nearest-neighbour distances to a fixed point set (the distinct rows of the model points).
@@ -396,100 +563,20 @@ class NearestGrid:
         band = _distance("band", 0.1 * diag if band is None else band, positive=False)
         far = [_distance("far_bands", b, positive=False)
                for b in ([f * diag for f in _FAR_BANDS] if far_bands is None else far_bands)]
-        empty_f, empty_i = np.zeros(0), np.zeros(0, dtype=np.int64)
         if len(uniq) <= _BRUTE_MAX:
+            empty_f, empty_i = np.zeros(0), np.zeros(0, dtype=np.int64)
             return cls(uniq, arr, empty_f, empty_f.copy(), np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64),
                        empty_i, np.zeros(1, dtype=np.int64), np.zeros(0, dtype=np.int32),
                        np.zeros(1, dtype=np.int32), np.zeros(0, dtype=np.int32), time.perf_counter() - t0, tree)
-        if cell is None:
-            cell = 2.0 * float(np.median(np.asarray(cKDTree(uniq).query(uniq, k=2)[0])[:, 1]))
-        cell = _distance("cell", cell, positive=True)
-        span = hi - lo + 2 * band
-        while (np.prod(np.floor(span / cell) + 2) > _MAX_CELLS
-               or _cells_estimate(uniq, lo, span, cell, band) > _MAX_BAND_CELLS):
-            cell *= 1.25  # memory bound: about 40 bytes per band cell, 4 per dense cell
-        # Tiers as (octree level, band): level l has cells of side cell * 2^l.
-        tiers = [(0, band)]
-        for b in sorted(far):
-            if b > tiers[-1][1]:
-                side = max(b / _FAR_RATIO, float(np.prod(hi - lo + 2 * b) / _FAR_CELLS) ** (1 / 3))
-                level = int(np.ceil(np.log2(max(side / cell, 1.0))))
-                tiers.append((max(tiers[-1][0] + 1, level), b))
-        band_max = tiers[-1][1]
-        origin = lo - band_max - 0.5 * cell
-        dims = (np.floor((hi - lo + 2 * band_max) / cell) + 2).astype(np.int64)
-        scale = float(np.max(np.abs(origin)) + np.max(dims) * cell) + 1.0  # bounds every |coordinate|
-        pad = 1e-9 * scale  # box enlargement: covers the rounding of a query's cell index
-        eps = 1e-12 * scale * scale  # squared-distance margin of the filters (rounding is ~1e-16 scale^2)
-        tier_of = {level: b for level, b in tiers}
-
-        def level_band(level: int) -> float:
-            # A tier level keeps its own band; a level between tiers only feeds the finer tier.
-            if level in tier_of:
-                return tier_of[level]
-            finer = [b for lv, b in tiers if lv < level]
-            return finer[-1] if level < tiers[-1][0] else band_max
-
-        # Coarsest level: at most 8 cells per axis, the children of virtual 2x2x2 parents that list
-        # every point; then split level by level down to the fine cells, keeping each tier's level.
-        top = max(tiers[-1][0], int(np.ceil(np.log2(max(int(dims.max()), 1) / 8.0))))
-        coarse = -(-dims // (1 << top))
-        parents = np.indices(-(-coarse // 2)).reshape(3, -1).T.astype(np.int64)
-        every = (np.array([0, len(uniq)], dtype=np.int64), np.arange(len(uniq), dtype=np.int32), np.zeros(1))
-        size = cell * (1 << top)
-        b2 = level_band(top) ** 2
-        parts = [_refine(uniq, parents[p : p + 1], *every, origin, size, coarse, b2, pad, eps, _N_DOMINATORS)
-                 for p in range(len(parents))]
-        ijk = np.concatenate([part[0] for part in parts])
-        offs = np.concatenate([[0], np.cumsum(np.concatenate([np.diff(part[1]) for part in parts]))])
-        cands = np.concatenate([part[2] for part in parts])
-        near2 = np.concatenate([part[3] for part in parts])
-        kept = {top: (ijk, offs, cands)} if top in tier_of else {}
-        for level in range(top - 1, -1, -1):
-            ijk, offs, cands, near2 = _refine(uniq, ijk, offs, cands, near2, origin, cell * (1 << level),
-                                              -(-dims // (1 << level)), level_band(level) ** 2, pad, eps,
-                                              _N_DOMINATORS)
-            if level in tier_of:
-                kept[level] = (ijk, offs, cands)
-        # One dense map per tier over the bounding box of its cells; one CSR for every tier. Far tiers
-        # are optional (the fallback is exact): the largest are dropped while memory exceeds the budget.
-        parts = [(level, b, *kept[level]) for level, b in tiers if len(kept[level][0])]
-        sizes = [4 * (int(np.prod(ijk.max(0) - ijk.min(0) + 1)) + len(offs) + len(cands))
-                 for _, _, ijk, offs, cands in parts]
-        while len(parts) > 1 and sum(sizes) + 2 * arr.nbytes > _MAX_BYTES:
-            drop = 1 + int(np.argmax(sizes[1:]))
-            del parts[drop], sizes[drop]
-        t_cells, t_bands, t_origins, t_dims, t_bases, t_slots, maps, all_offs, all_cands = ([] for _ in range(9))
-        n_slots = n_cands = n_map = 0
-        for level, b, ijk, offs, cands in parts:
-            first, last = ijk.min(0), ijk.max(0) + 1
-            size = cell * (1 << level)
-            t_cells.append(size)
-            t_bands.append(b)
-            t_origins.append(origin + first * size)
-            t_dims.append(last - first)
-            t_bases.append(n_map)
-            t_slots.append(n_slots)
-            maps.append(_dense_map(ijk - first, last - first, n_slots))
-            all_offs.append(offs[:-1] + n_cands)
-            all_cands.append(cands)
-            n_map += len(maps[-1])
-            n_slots += len(ijk)
-            n_cands += len(cands)
-        if n_cands >= 2**31 - 1:
-            raise ValueError("candidate lists exceed int32 indexing; pass a smaller band or far_bands")
-        grid_args = (np.array(t_origins), 1.0 / np.array(t_cells), np.array(t_dims, dtype=np.int64),
-                     np.array(t_bases, dtype=np.int64), np.concatenate(maps))
-        # The lists are in octree order (children after their parent); order the points and the model
-        # rows by their cell's slot, so that consecutive queries touch neighbouring memory.
-        perm = np.argsort(_slots_of(uniq, *grid_args), kind="stable")
-        rank = np.empty(len(perm), dtype=np.int32)
-        rank[perm] = np.arange(len(perm), dtype=np.int32)
-        model = arr[np.argsort(_slots_of(arr, *grid_args), kind="stable")]
-        return cls(np.ascontiguousarray(uniq[perm]), np.ascontiguousarray(model), np.array(t_cells),
-                   np.array(t_bands), grid_args[0], grid_args[2], grid_args[3], np.array(t_slots + [n_slots]),
-                   grid_args[4], np.concatenate(all_offs + [[n_cands]]).astype(np.int32),
-                   rank[np.concatenate(all_cands)], time.perf_counter() - t0, tree)
+        cell = _fine_cell(uniq, lo, hi, band, cell)
+        tiers = _tier_levels(cell, band, far, lo, hi)
+        lat = _lattice(lo, hi, cell, tiers[-1][1])
+        kept = _octree_lists(uniq, lat, tiers)
+        parts = _within_budget([(level, b, *kept[level]) for level, b in tiers if len(kept[level][0])], arr.nbytes)
+        packed = _packed_tiers(parts, lat)
+        points, model, cands = _memory_order(uniq, arr, packed)
+        return cls(points, model, packed.cells, packed.bands, packed.origins, packed.dims, packed.bases, packed.slots,
+                   packed.cmap, packed.offs, cands, time.perf_counter() - t0, tree)
 
     # ---------------------------------------------------------------------------------- helpers
 

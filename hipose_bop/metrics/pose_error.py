@@ -34,6 +34,13 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from hipose_bop._numba_cache import njit
 from hipose_bop.metrics.symmetry import symmetries_to_arrays
+from hipose_bop.visibility import (
+    depth_to_dist_mm,
+    estimate_visib_mask_est,
+    estimate_visib_mask_gt,
+    pixel_rays,
+    ray_dist_mm,
+)
 
 if TYPE_CHECKING:
     from hipose_bop.metrics.nearest import NearestGrid
@@ -401,47 +408,9 @@ def cus(R_e: ArrayLike, t_e: ArrayLike, R_g: ArrayLike, t_g: ArrayLike, K: Array
 
 
 # -------------------------------------------------------------------------------------------- VSD
-
-
-def _pixel_rays(idx: NDArray[np.int64], width: int, K: NDArray[np.float64]) -> tuple[NDArray, NDArray]:
-    # Integer pixel indices (not centres), exactly as bop_toolkit misc.Precomputer.
-    xs = idx % width
-    ys = idx // width
-    return (xs - K[0, 2]) / np.float64(K[0, 0]), (ys - K[1, 2]) / np.float64(K[1, 1])
-
-
-def _dist(pre_x: NDArray, pre_y: NDArray, depth: NDArray) -> NDArray[np.float64]:
-    return np.sqrt(np.multiply(pre_x, depth) ** 2 + np.multiply(pre_y, depth) ** 2 + depth.astype(np.float64) ** 2)
-
-
-def depth_im_to_dist_im(depth_mm: ArrayLike, K: ArrayLike) -> NDArray[np.float64]:
-    """Distance image (H, W) float64 [mm] from a depth image (H, W) [mm]: sqrt(X^2 + Y^2 + Z^2) with
-    X = Z (x - cx) / fx for integer pixel x (bop_toolkit ``depth_im_to_dist_im_fast``); 0 where Z = 0."""
-    depth = np.asarray(depth_mm)
-    if depth.ndim != 2:
-        raise ValueError(f"depth must be (H, W); got shape {depth.shape}")
-    K = _mat3("K", K)
-    pre_x, pre_y = _pixel_rays(np.arange(depth.size), depth.shape[1], K)
-    return _dist(pre_x, pre_y, depth.reshape(-1)).reshape(depth.shape)
-
-
-def _visib(d_test: NDArray, d_model: NDArray, delta: float) -> NDArray[np.bool_]:
-    # bop19 mode; the difference is taken in float32 as bop_toolkit does.
-    d_diff = d_model.astype(np.float32) - d_test.astype(np.float32)
-    return np.logical_and(np.logical_or(d_diff <= np.float32(delta), d_test == 0), d_model > 0)
-
-
-def estimate_visib_mask_gt(d_test: ArrayLike, d_gt: ArrayLike, delta: float) -> NDArray[np.bool_]:
-    """GT visibility mask (bop19): (D_g > 0) & ((D_g - D_test <= delta) | (D_test == 0)), in float32."""
-    return _visib(np.asarray(d_test), np.asarray(d_gt), delta)
-
-
-def estimate_visib_mask_est(
-    d_test: ArrayLike, d_est: ArrayLike, visib_gt: ArrayLike, delta: float
-) -> NDArray[np.bool_]:
-    """Estimate visibility mask (bop19): the same rule, OR-ed with (visib_gt & D_e > 0)."""
-    d_est = np.asarray(d_est)
-    return np.logical_or(_visib(np.asarray(d_test), d_est, delta), np.logical_and(visib_gt, d_est > 0))
+# Distance images and visibility masks are hipose_bop.visibility's (shared with GT-info); the toolkit's
+# names are kept here: depth_im_to_dist_im, estimate_visib_mask_gt, estimate_visib_mask_est.
+depth_im_to_dist_im = depth_to_dist_mm
 
 
 def _check_depth(name: str, depth: ArrayLike, shape: tuple[int, ...] | None) -> NDArray:
@@ -480,12 +449,13 @@ def vsd_from_depths(
     roi = np.flatnonzero((flat_est > 0) | (flat_gt > 0))
     if roi.size == 0:
         return [1.0] * len(taus_arr)
-    pre_x, pre_y = _pixel_rays(roi, d_test_im.shape[1], K)
-    dist_test = _dist(pre_x, pre_y, d_test_im.reshape(-1)[roi])
-    dist_gt = _dist(pre_x, pre_y, flat_gt[roi])
-    dist_est = _dist(pre_x, pre_y, flat_est[roi])
-    visib_gt = _visib(dist_test, dist_gt, delta)
-    visib_est = np.logical_or(_visib(dist_test, dist_est, delta), np.logical_and(visib_gt, dist_est > 0))
+    width = d_test_im.shape[1]
+    ray_x, ray_y = pixel_rays(roi % width, roi // width, K)
+    dist_test = ray_dist_mm(ray_x, ray_y, d_test_im.reshape(-1)[roi])
+    dist_gt = ray_dist_mm(ray_x, ray_y, flat_gt[roi])
+    dist_est = ray_dist_mm(ray_x, ray_y, flat_est[roi])
+    visib_gt = estimate_visib_mask_gt(dist_test, dist_gt, delta)
+    visib_est = estimate_visib_mask_est(dist_test, dist_est, visib_gt, delta)
     inter = visib_gt & visib_est
     union_count = int(np.count_nonzero(visib_gt | visib_est))
     if union_count == 0:

@@ -30,6 +30,7 @@ import torch
 from torch import nn
 
 from hipose_bop.data.io import file_sha256
+from hipose_bop.model.torch_file import load_torch_file
 
 __all__ = [
     "BackboneWeights",
@@ -99,10 +100,7 @@ def read_state_dict(path: str | Path) -> dict[str, torch.Tensor]:
 
         data: Any = load_file(str(path))
     else:
-        try:
-            data = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
-            raise ValueError(f"{path}: not a readable torch weights file ({type(error).__name__}: {error})") from None
+        data = load_torch_file(path, expected="a timm or torchvision ConvNeXt weights file (.pth / .safetensors)")
     for key in ("state_dict", "model", "state_dict_ema"):
         if isinstance(data, dict) and isinstance(data.get(key), dict):
             data = data[key]

@@ -3,7 +3,8 @@
 Decision: our module names equal the original's (`docs/method.md` §6.6 key lists), so the key mapping is
 the identity; the converter's work is unwrapping and validation:
 
-* the file is untrusted: always ``torch.load(path, map_location="cpu", weights_only=True)``;
+* the file is untrusted: always read by :func:`hipose_bop.model.torch_file.load_torch_file`
+  (``weights_only=True``, one line naming the file on failure);
 * the original train.py saves ``{model_state_dict, optimizer_state_dict, iteration_step,
   best_score}`` (docs/method.md §11); we also accept ``state_dict`` / ``model`` / ``net`` wrappers and a bare
   state dict;
@@ -19,8 +20,6 @@ from __future__ import annotations
 
 import io
 import os
-import pickle
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +30,10 @@ from torch import Tensor, nn
 
 from hipose_bop.data.io import atomic_write
 from hipose_bop.model.network import build_network
+from hipose_bop.model.torch_file import CheckpointError, describe_load_failure, load_torch_file
+
+# Deprecated alias (one release): the one loader is hipose_bop.model.torch_file.load_torch_file.
+load_checkpoint_file = load_torch_file
 
 __all__ = [
     "CheckpointError",
@@ -54,10 +57,6 @@ __all__ = [
 WRAPPER_KEYS: tuple[str, ...] = ("model_state_dict", "state_dict", "model", "net")
 # Prefixes added by DataParallel/DistributedDataParallel and torch.compile.
 STRIPPED_PREFIXES: tuple[str, ...] = ("module.", "_orig_mod.")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is unreadable or does not match the network; the message names file and keys."""
 
 
 @dataclass
@@ -117,44 +116,6 @@ def read_key_list(path: str | os.PathLike[str]) -> dict[str, tuple[int, ...]]:
             raise CheckpointError(f"{path}:{line_no}: expected 'key<TAB>(d0, d1, ...)'; got {line!r}") from error
         out[key] = shape
     return out
-
-
-def torch_load_untrusted(path: str | os.PathLike[str], map_location: str | torch.device = "cpu") -> Any:
-    """``torch.load(weights_only=True)``, torch's warnings about odd pickle protocols silenced; the
-    one place an untrusted torch file is opened (callers turn its exceptions into their messages)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return torch.load(path, map_location=map_location, weights_only=True)
-
-
-def load_checkpoint_file(path: str | os.PathLike[str]) -> Any:
-    """``torch.load`` with ``weights_only=True`` on the CPU; errors become a :class:`CheckpointError`."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint: no such file {path}")
-    if path.is_dir():
-        raise CheckpointError(f"checkpoint {path}: is a folder; expected a .pth/.pt file")
-    try:
-        return torch_load_untrusted(path)
-    except Exception as error:  # untrusted bytes: any parser failure (IndexError, UnpicklingError, ...)
-        raise CheckpointError(
-            f"checkpoint {path}: cannot be read as a weights-only torch file "
-            f"(expected a state dict or {{'model_state_dict': ...}}): {describe_load_failure(error)}"
-        ) from None
-
-
-def describe_load_failure(error: BaseException) -> str:
-    """Short reason of a ``torch.load`` failure (torch's own messages are long, may be empty, and
-    suggest ``weights_only=False``, which must never be done with untrusted files)."""
-    text = str(error).strip()
-    if isinstance(error, EOFError) or (isinstance(error, IndexError) and not text):
-        return "empty or truncated file"
-    if isinstance(error, pickle.UnpicklingError):
-        return "foreign or unsafe pickle content, refused"
-    if isinstance(error, RuntimeError) and "zip archive" in text:
-        return "truncated or corrupt zip archive"
-    first = text.splitlines()[0] if text else ""
-    return f"{type(error).__name__}: {first[:160]}" if first else type(error).__name__
 
 
 def _strip_prefixes(state: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
@@ -275,7 +236,7 @@ def load_original_checkpoint(
     if isinstance(checkpoint, Mapping):
         source, obj = "<dict>", checkpoint
     else:
-        source, obj = str(checkpoint), load_checkpoint_file(checkpoint)
+        source, obj = str(checkpoint), load_torch_file(checkpoint)
     state, wrapper, stripped = extract_state_dict(obj, source)
     state = original_to_ours(state)
     reference = model.state_dict()
@@ -304,7 +265,7 @@ def detect_preset(
     if isinstance(checkpoint, Mapping):
         source, obj = "<dict>", checkpoint
     else:
-        source, obj = str(checkpoint), load_checkpoint_file(checkpoint)
+        source, obj = str(checkpoint), load_torch_file(checkpoint)
     state, _, _ = extract_state_dict(obj, source)
     state = original_to_ours(state)
     reports: list[tuple[int, str, ConversionReport]] = []

@@ -28,9 +28,8 @@ import torch
 from torch import nn
 
 from hipose_bop.data.io import file_sha256
-from hipose_bop.model.convert import describe_load_failure, torch_load_untrusted
 from hipose_bop.model.loss import select_object_outputs
-from hipose_bop.model.network import HiPoseNet
+from hipose_bop.model.network import network_from_meta
 from hipose_bop.model.presets import NetworkConfig
 from hipose_bop.model.randla import build_point_indices
 from hipose_bop.model.shipped import (
@@ -40,6 +39,7 @@ from hipose_bop.model.shipped import (
     verify_claimed_shipped,
     verify_shipped_checkpoint,
 )
+from hipose_bop.model.torch_file import load_torch_file
 
 __all__ = [
     "PointIndexBuilder",
@@ -57,36 +57,6 @@ PointIndexBuilder = Callable[[torch.Tensor, torch.Tensor], dict[str, torch.Tenso
 def make_point_index_builder(net_config: NetworkConfig) -> PointIndexBuilder:
     """:func:`hipose_bop.model.randla.build_point_indices` bound to a NetworkConfig."""
     return partial(build_point_indices, config=net_config)
-
-
-def load_torch_file(path: str | Path, *, map_location: str | torch.device = "cpu") -> Any:
-    """``torch.load(weights_only=True)`` of an untrusted file; every failure (missing, a folder, empty,
-    truncated, a foreign or malicious pickle: UnpicklingError, EOFError, RuntimeError, IndexError, ...)
-    becomes one ValueError naming the file and the expected form."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"{path}: is a folder; expected a checkpoint file (.pt)")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: checkpoint not found")
-    try:
-        return torch_load_untrusted(path, map_location)
-    except Exception as error:  # untrusted bytes: any parser failure
-        raise ValueError(f"{path}: not a readable checkpoint ({describe_load_failure(error)}); expected a torch file "
-                         "written by `hipose-bop train` (read with weights_only=True)") from None
-
-
-def network_from_meta(meta: dict[str, Any], state_dict: dict[str, Any]) -> tuple[HiPoseNet, NetworkConfig, list[int]]:
-    """The HiPoseNet a checkpoint's ``meta`` describes (``net_config``, ``obj_ids``: one 17-channel head
-    block per object) with ``state_dict`` loaded; returns (model, input-pipeline NetworkConfig, obj_ids).
-    The trained weights replace the backbone's pretrained ones, so that file is not reopened. A meta or
-    state that does not fit raises what it raises (KeyError, ValueError, RuntimeError, ...): callers
-    turn it into their one-line error naming the file."""
-    net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
-    obj_ids = [int(o) for o in meta["obj_ids"]]
-    head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if len(obj_ids) > 1 else net_config
-    model = HiPoseNet(head)
-    model.load_state_dict(state_dict)
-    return model, net_config, obj_ids
 
 
 @dataclass
@@ -116,7 +86,7 @@ class TrainedNetwork:
             raise ValueError(f"this network was trained for objects {self.obj_ids}, not {obj_id}")
         out = self.model(inputs)
         logits = out["logits"] if isinstance(out, dict) else out
-        if len(self.obj_ids) > 1:
+        if len(self.obj_ids) > 1 and logits.shape[1] == 17 * len(self.obj_ids):  # per-object head blocks
             index = torch.full((logits.shape[0],), self.obj_ids.index(obj_id), device=logits.device)
             logits = select_object_outputs(logits, index, 17)
         return logits

@@ -90,9 +90,12 @@ def hipose_loss(
     code_mask: CodeMask = "predicted",
     bit_weight_decay: float = 1.0,
     mask_kind: str = "l1",
+    bit_weights: torch.Tensor | None = None,
 ) -> LossTerms:
     """Loss for mask_logit (B, 1, N), code_logit (B, n_bits, N), mask_gt (B, 1, N) or (B, N)
-    in {0, 1}, code_gt (B, n_bits, N) in {0, 1}. Computed in float32 (safe under autocast)."""
+    in {0, 1}, code_gt (B, n_bits, N) in {0, 1}. Computed in float32 (safe under autocast).
+    ``bit_weights`` (n_bits,), when given, weights the bits of the code loss instead of
+    ``bit_weight_decay`` (a training-recipe schedule, :mod:`hipose_bop.train.recipe`)."""
     if mask_logit.ndim != 3 or mask_logit.shape[1] != 1:
         raise ValueError(f"mask_logit must have shape (B, 1, N); got {tuple(mask_logit.shape)}")
     B, _, N = mask_logit.shape
@@ -126,7 +129,12 @@ def hipose_loss(
     else:
         sel = torch.ones_like(mask_gt)
     bit_w = None
-    if bit_weight_decay != 1.0:
+    if bit_weights is not None:
+        n_bits = code_logit.shape[1]
+        if tuple(bit_weights.shape) != (n_bits,):
+            raise ValueError(f"bit_weights must have shape ({n_bits},); got {tuple(bit_weights.shape)}")
+        bit_w = bit_weights.to(device=code_logit.device, dtype=torch.float32).view(1, n_bits, 1)
+    elif bit_weight_decay != 1.0:
         n_bits = code_logit.shape[1]
         bit_w = bit_weight_decay ** torch.arange(n_bits, dtype=torch.float32, device=code_logit.device)
         bit_w = (bit_w * (n_bits / bit_w.sum())).view(1, n_bits, 1)

@@ -26,7 +26,6 @@ normalised; ``cld_rgb_nrm`` (9, N) float; ``choose`` (1, N) int64; and the index
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, cast
@@ -40,7 +39,8 @@ from hipose_bop.model.backbone_weights import (
     load_trunk_weights,
     timm_pretrained_model,
 )
-from hipose_bop.model.presets import NetworkConfig, get_preset
+from hipose_bop.model.blocks import ConvNormAct
+from hipose_bop.model.presets import NetworkConfig
 from hipose_bop.model.psp import LogSoftmaxConv, PSPModule, PSPUpsample
 from hipose_bop.model.randla import (
     BatchNormArgs,
@@ -57,12 +57,13 @@ __all__ = [
     "HiPoseNet",
     "build_network",
     "count_parameters",
+    "network_from_meta",
     "convnext_trunk_from_timm",
     "synthetic_inputs",
 ]
 
 
-class FusionConv(nn.Module):
+class FusionConv(ConvNormAct):
     """FFB6D `pytorch_utils.Conv2d/Conv1d`: 1x1 conv -> BN (torch defaults) -> ReLU.
 
     Keys: ``conv.weight`` [, ``conv.bias`` when bn=False], ``normlayer.bn.*``. Kaiming-normal weights,
@@ -72,23 +73,12 @@ class FusionConv(nn.Module):
     def __init__(
         self, in_channels: int, out_channels: int, *, dim: int = 2, bn: bool = True, activation: bool = True
     ) -> None:
-        super().__init__()
-        conv_cls = nn.Conv1d if dim == 1 else nn.Conv2d
-        bn_cls = nn.BatchNorm1d if dim == 1 else nn.BatchNorm2d
-        self.conv = conv_cls(in_channels, out_channels, kernel_size=1, bias=not bn)
-        nn.init.kaiming_normal_(self.conv.weight)
-        if self.conv.bias is not None:
-            nn.init.zeros_(self.conv.bias)
-        self.normlayer = nn.Sequential(OrderedDict(bn=bn_cls(out_channels))) if bn else None
-        self.activation = nn.ReLU(inplace=True) if activation else None
+        super().__init__(in_channels, out_channels, dim=dim, bn=bn, norm_name="normlayer",
+                         activation=_relu if activation else None)
 
-    def forward(self, x: Tensor) -> Tensor:
-        x = self.conv(x)
-        if self.normlayer is not None:
-            x = self.normlayer(x)
-        if self.activation is not None:
-            x = self.activation(x)
-        return x
+
+def _relu() -> nn.Module:
+    return nn.ReLU(inplace=True)
 
 
 def convnext_trunk_from_timm(
@@ -271,10 +261,26 @@ class HiPoseNet(nn.Module):
 def build_network(config: NetworkConfig | str = "convnext_base", **overrides: object) -> HiPoseNet:
     """A :class:`HiPoseNet` from a config or a preset name, e.g. ``build_network("demo")``."""
     if isinstance(config, str):
-        config = get_preset(config, **overrides)
+        config = NetworkConfig.preset(config, **overrides)
     elif overrides:
         config = config.replace(**overrides)
     return HiPoseNet(config)
+
+
+def network_from_meta(meta: dict[str, Any], state_dict: dict[str, Any]) -> tuple[HiPoseNet, NetworkConfig, list[int]]:
+    """The HiPoseNet a checkpoint's ``meta`` describes (``net_config``, ``obj_ids``: one 17-channel head
+    block per object) with ``state_dict`` loaded; returns (model, input-pipeline NetworkConfig, obj_ids).
+    The trained weights replace the backbone's pretrained ones, so that file is not reopened. A meta or
+    state that does not fit raises what it raises (KeyError, ValueError, RuntimeError, ...): callers
+    turn it into their one-line error naming the file."""
+    net_config = NetworkConfig.from_dict({**meta["net_config"], "backbone_weights": None})
+    obj_ids = [int(o) for o in meta["obj_ids"]]
+    # A "shared" head (train config model.head) is one 17-channel head for all objects.
+    widen = len(obj_ids) > 1 and meta.get("head", "per_object") == "per_object"
+    head = net_config.replace(n_code_bits=17 * len(obj_ids) - 1) if widen else net_config
+    model = HiPoseNet(head)
+    model.load_state_dict(state_dict)
+    return model, net_config, obj_ids
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:

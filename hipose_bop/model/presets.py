@@ -6,7 +6,8 @@ configs and its released checkpoints use `convnext_base` (the paper's ConvNeXt-B
 configs name `convnext_large` (docs/method.md §12, §17.10); both are offered (training presets `lmo` /
 `lmo_large`, ...). `convnext_tiny` / `convnext_small` keep the original widths after the backbone, and
 `demo` is a reduced network (ConvNeXt-atto, narrow decoder and point branch) that trains on two
-CPU cores in minutes.
+CPU cores in minutes. ``NetworkConfig.preset(name, **overrides)`` / ``to_dict`` / ``NetworkConfig.from_dict``
+are the one serialiser pattern of the package's configs.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from hipose_bop.config_loading import load_dataclass
+from hipose_bop.deprecation import deprecated_alias
 
 __all__ = [
     "NetworkConfig",
@@ -140,6 +142,20 @@ class NetworkConfig:
             sizes.append(sizes[-1] // ratio)
         return tuple(sizes)
 
+    @classmethod
+    def preset(cls, preset_name: str, /, **overrides: Any) -> NetworkConfig:
+        """The preset ``preset_name`` (:data:`NETWORK_PRESETS`) with optional field overrides (e.g.
+        ``backbone_weights=Path(...)``)."""
+        if preset_name not in NETWORK_PRESETS:
+            raise ValueError(f"unknown network preset {preset_name!r}; expected one of {cls.preset_names()}")
+        config = NETWORK_PRESETS[preset_name]
+        return config.replace(**overrides) if overrides else config
+
+    @staticmethod
+    def preset_names() -> list[str]:
+        """Names accepted by :meth:`preset`."""
+        return list(NETWORK_PRESETS)
+
     def replace(self, **changes: Any) -> NetworkConfig:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
@@ -180,14 +196,7 @@ NETWORK_PRESETS: dict[str, NetworkConfig] = {
 }
 
 
-def preset_names() -> list[str]:
-    """Names accepted by :func:`get_preset`."""
-    return list(NETWORK_PRESETS)
-
-
-def get_preset(name: str, **overrides: Any) -> NetworkConfig:
-    """The preset ``name`` with optional field overrides (e.g. ``backbone_weights=Path(...)``)."""
-    if name not in NETWORK_PRESETS:
-        raise ValueError(f"unknown network preset {name!r}; expected one of {preset_names()}")
-    config = NETWORK_PRESETS[name]
-    return config.replace(**overrides) if overrides else config
+# Deprecated spellings (one release): NetworkConfig.preset / NetworkConfig.preset_names.
+preset_names = deprecated_alias(NetworkConfig.preset_names, "hipose_bop.model.presets.preset_names",
+                                "NetworkConfig.preset_names")
+get_preset = deprecated_alias(NetworkConfig.preset, "hipose_bop.model.presets.get_preset", "NetworkConfig.preset")

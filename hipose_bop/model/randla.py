@@ -10,7 +10,6 @@ distances may differ from the original. Shapes use B = batch, N = points, K = ne
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from typing import TypedDict
 
 import numpy as np
@@ -18,6 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from hipose_bop.model.blocks import ConvNormAct
 from hipose_bop.model.presets import RGB_DS_STRIDES, RGB_UP_STRIDES, NetworkConfig
 
 __all__ = [
@@ -46,11 +46,12 @@ class BatchNormArgs(TypedDict):
     bn_momentum: float
 
 
-class PointConv(nn.Module):
+class PointConv(ConvNormAct):
     """RandLA `pytorch_utils.Conv1d/Conv2d`: conv (no bias if BN) -> BN(eps, momentum) -> LeakyReLU(0.2).
 
-    State-dict keys: ``conv.weight`` [, ``conv.bias``], ``bn.bn.{weight,bias,running_*}``.
-    Input (B, C_in, N) for ``dim=1`` or (B, C_in, N, K) for ``dim=2``.
+    State-dict keys: ``conv.weight`` [, ``conv.bias``], ``bn.bn.{weight,bias,running_*}`` (the original
+    wraps the BN in an nn.Sequential child named "bn"). Input (B, C_in, N) for ``dim=1`` or
+    (B, C_in, N, K) for ``dim=2``.
     """
 
     def __init__(
@@ -64,24 +65,12 @@ class PointConv(nn.Module):
         bn_eps: float = 1e-6,
         bn_momentum: float = 0.99,
     ) -> None:
-        super().__init__()
-        conv_cls = nn.Conv1d if dim == 1 else nn.Conv2d
-        bn_cls = nn.BatchNorm1d if dim == 1 else nn.BatchNorm2d
-        self.conv = conv_cls(in_channels, out_channels, kernel_size=1, bias=not bn)
-        nn.init.kaiming_normal_(self.conv.weight)
-        if self.conv.bias is not None:
-            nn.init.zeros_(self.conv.bias)
-        # The original wraps the BN in an nn.Sequential child named "bn" (keys `bn.bn.*`).
-        self.bn = nn.Sequential(OrderedDict(bn=bn_cls(out_channels, eps=bn_eps, momentum=bn_momentum))) if bn else None
-        self.activation = nn.LeakyReLU(_LEAKY_SLOPE, inplace=True) if activation else None
+        super().__init__(in_channels, out_channels, dim=dim, bn=bn, norm_name="bn", bn_eps=bn_eps,
+                         bn_momentum=bn_momentum, activation=_leaky_relu if activation else None)
 
-    def forward(self, x: Tensor) -> Tensor:
-        x = self.conv(x)
-        if self.bn is not None:
-            x = self.bn(x)
-        if self.activation is not None:
-            x = self.activation(x)
-        return x
+
+def _leaky_relu() -> nn.Module:
+    return nn.LeakyReLU(_LEAKY_SLOPE, inplace=True)
 
 
 def gather_neighbours(points: Tensor, neighbour_idx: Tensor) -> Tensor:

@@ -12,7 +12,8 @@ Steps (each reuses what a previous run left, so a rerun after an interruption re
    one BOP CSV per solver, check each submission and evaluate it with the BOP19 protocol; the held-out
    bit accuracy of the short run and of the shipped model side by side;
 6. compare all solvers on simulated predictions (the paper's error level), the outlier-removal
-   precision per iteration, and the literature metric ADD(-S);
+   precision per iteration, and the literature metric ADD(-S) (``reports/solvers/demo_simulated*``
+   without timings, so a rerun leaves them unchanged; ``results/demo/solvers/`` with them);
 7. write the measured numbers for the tables and print a summary table.
 
 ``DemoRunConfig(network="trained")`` uses the short run's network instead of the shipped one;
@@ -45,24 +46,27 @@ from hipose_bop.pipeline.predict import load_networks, predict_split
 from hipose_bop.pipeline.run import RunConfig, load_run_detections, run
 from hipose_bop.results import validate_bop19_csv
 from hipose_bop.solvers import (
+    SimulationConfig,
+    SolverComparison,
     compare_solvers,
     expand_variant_names,
-    get_preset,
     objects_from_dataset,
     simulate_dataset_predictions,
     write_comparison,
 )
 from hipose_bop.solvers.error_stats import bit_accuracy_per_level
 from hipose_bop.solvers.study import attach_gt, load_prediction_dir
+from hipose_bop.solvers.variants import TABLE1_IDS
 from hipose_bop.synth import DemoConfig, generate_demo_dataset, validate_demo_dataset
 from hipose_bop.train import load_config, train
 
 __all__ = ["DemoRunConfig", "run_demo", "prepare_demo_dataset", "held_out_bit_accuracy", "compare_with_shipped",
+           "write_simulated_comparison",
            "DEMO_SOLVERS", "SHIPPED_DEMO_NETWORK", "SHIPPED_DATASET_PRESET", "SHIPPED_TRAIN_PRESET"]
 
 # Table 1 of the paper (A0 Kabsch, A1 RANSAC, A2 = HiPose, B0-B2 trust bands, C0 mean criterion),
 # the exact reference of the original code, and ICP after HiPose.
-DEMO_SOLVERS = ("hipose_reference", "A0", "A1", "A2", "B0", "B1", "B2", "C0", "hipose_fast", "hipose+icp")
+DEMO_SOLVERS = ("hipose_reference", *TABLE1_IDS, "hipose_fast", "hipose+icp")
 
 # The committed demo network (model card: demo_network.card.json beside it) and how it was made:
 # the demo dataset preset `demo_network` (the default test split, 40 training scenes) and the train
@@ -71,6 +75,7 @@ SHIPPED_DEMO_NETWORK = Path(__file__).resolve().parents[1] / "assets" / "demo_ne
 SHIPPED_DATASET_PRESET = "demo_network"
 SHIPPED_TRAIN_PRESET = "demo_network"
 NETWORK_CHOICES = ("shipped", "trained")
+SIMULATED_STEM = "demo_simulated"  # file stem of the simulated solver comparison (write_simulated_comparison)
 
 
 @dataclass(frozen=True)
@@ -100,10 +105,12 @@ def _log(message: str) -> None:
 
 
 def prepare_demo_dataset(datasets_root: Path, preset: str = "default", seed: int = 0,
-                         code_labels: bool = True, progress: bool = True) -> BopDataset:
+                         code_labels: bool = True, progress: bool = True,
+                         demo_config: DemoConfig | None = None) -> BopDataset:
     """The demo dataset under ``datasets_root``, (re)generated when its config changed, validated by
-    reading it back, encoded, and (``code_labels``) with its training code labels cached."""
-    demo_config = DemoConfig.preset(preset, seed=seed)
+    reading it back, encoded, and (``code_labels``) with its training code labels cached.
+    ``demo_config`` replaces the preset (and seed) by a whole config."""
+    demo_config = demo_config or DemoConfig.preset(preset, seed=seed)
     path = Path(datasets_root) / demo_config.name
     stamp = path / "demo_config.json"
     wanted = json.dumps(demo_config.to_json(), sort_keys=True, default=str, allow_nan=False)
@@ -166,15 +173,25 @@ def _write_detections(config: DemoRunConfig, dataset: BopDataset) -> Path:
     return path
 
 
+def write_simulated_comparison(comparison: SolverComparison, results_dir: Path, reports_dir: Path) -> list[str]:
+    """The simulated solver comparison as ``solvers/demo_simulated{.csv,_precision.csv,.md}`` twice: the run's
+    copy under ``results_dir`` with the time columns, the tracked copy under ``reports_dir`` without them.
+    Timings differ on every run; everything else is fixed by the seed, so a rerun of the demo leaves the
+    tracked files unchanged byte for byte. Returns the paths written."""
+    paths = write_comparison(comparison, str(Path(results_dir) / "solvers"), stem=SIMULATED_STEM)
+    paths += write_comparison(comparison, str(Path(reports_dir) / "solvers"), stem=SIMULATED_STEM, timings=False)
+    _log(f"solver comparison on simulated predictions written to {Path(reports_dir) / 'solvers'} "
+         f"(with timings: {Path(results_dir) / 'solvers'})")
+    return paths
+
+
 def _compare_simulated(config: DemoRunConfig, dataset: BopDataset) -> dict[str, Any]:
     objects, sim_objects = objects_from_dataset(dataset, dataset.params.obj_ids)
     predictions = simulate_dataset_predictions(dataset, dataset.params.test_split, sim_objects,
-                                               get_preset(config.simulation_preset), seed=config.seed)
+                                               SimulationConfig.preset(config.simulation_preset), seed=config.seed)
     variants = expand_variant_names(["table1", "hipose_reference", "bit_sweep", "icp"])
     comparison = compare_solvers(predictions, variants, objects, seed=config.seed, progress=config.progress)
-    out_dir = config.reports_dir / "solvers"
-    write_comparison(comparison, str(out_dir), stem="demo_simulated")
-    _log(f"solver comparison on simulated predictions written to {out_dir}")
+    write_simulated_comparison(comparison, config.results_dir, config.reports_dir)
     return {"comparison": comparison, "n_predictions": len(predictions)}
 
 
@@ -238,7 +255,7 @@ def run_demo(config: DemoRunConfig) -> dict[str, Any]:
     dataset = prepare_demo_dataset(config.datasets_root, preset, config.seed, progress=config.progress)
     checkpoint, short_checkpoint, network_facts = _network_for_results(config, dataset)
     detections_path = _write_detections(config, dataset)
-    run_config = RunConfig(dataset_root=dataset.root, dataset=dataset.name, checkpoints=checkpoint,
+    run_config = RunConfig(datasets_root=dataset.root, dataset=dataset.name, checkpoints=checkpoint,
                            out_dir=config.results_dir / "run", detections=str(detections_path),
                            solvers=config.solvers, min_score=0.5, seed=config.seed, n_workers=config.n_workers,
                            progress=config.progress)

@@ -23,6 +23,7 @@ from typing import Any
 
 from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError, atomic_write, dumps_strict, file_sha256
+from hipose_bop.deprecation import renamed_attribute, renamed_keywords
 from hipose_bop.detections import (
     Detection,
     DetectionSet,
@@ -44,13 +45,14 @@ __all__ = ["RunConfig", "RunSummary", "image_set_keys", "load_run_detections", "
            "run", "run_label"]
 
 
+@renamed_keywords(dataset_root="datasets_root")
 @dataclass(frozen=True)
 class RunConfig:
     """One end-to-end run.
 
     detections: a named source of :mod:`hipose_bop.pipeline.sources` (``bop23`` = the BOP'23
     default GDRNPP files of the original's test configs, the default; ``fcos`` = Tab. 3/4;
-    ``yolox``), looked up in ``detections_dir`` (default ``<dataset_root>/detection_results``), a
+    ``yolox``), looked up in ``detections_dir`` (default ``<datasets_root>/detection_results``), a
     detection file (HiPose dict or BOP'22/'23 COCO format), or ``"gt"`` for GT-oracle boxes from
     ``scene_gt_info.json`` (jittered when ``gt_jitter_seed`` is set; the run is then marked
     "oracle"). ``min_score`` 0.5 with every instance above it (``instances="many"``) is the
@@ -60,7 +62,7 @@ class RunConfig:
     before padding (the original does not; off by default).
     """
 
-    dataset_root: Path
+    datasets_root: Path
     dataset: str
     checkpoints: Path
     out_dir: Path
@@ -80,6 +82,17 @@ class RunConfig:
     evaluate: bool = True
     n_workers: int | None = None
     progress: bool = True
+
+    dataset_root = renamed_attribute("dataset_root", "datasets_root")  # deprecated spelling, one release
+
+
+# run_summary.json keeps the config's keys as it always spelled them (a report that tables and users read).
+_SUMMARY_CONFIG_KEYS = {"datasets_root": "dataset_root"}
+
+
+def _summary_config(config: RunConfig) -> dict[str, Any]:
+    """The config as ``run_summary.json`` writes it: paths as strings, the file's own key names."""
+    return {_SUMMARY_CONFIG_KEYS.get(k, k): str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()}
 
 
 @dataclass
@@ -245,9 +258,9 @@ def predict_with_metadata(config: RunConfig) -> tuple[BopDataset, str, list[Imag
 
 
 def _predict(config: RunConfig, shard: DistInfo) -> tuple[BopDataset, str, list[ImagePredictions], dict[str, Any]]:
-    dataset = BopDataset(config.dataset_root, config.dataset)
+    dataset = BopDataset(config.datasets_root, config.dataset)
     split = config.split or dataset.params.test_split
-    detections_dir = config.detections_dir or default_detections_dir(config.dataset_root)
+    detections_dir = config.detections_dir or default_detections_dir(config.datasets_root)
     resolved = resolve_detections(dataset.name, config.detections, detections_dir)
     detections = load_run_detections(dataset, split, config.detections, min_score=config.min_score,
                                      top_k=config.top_k, image_set=config.image_set, instances=config.instances,
@@ -293,7 +306,7 @@ def run(config: RunConfig) -> RunSummary:
             if not _has_estimates(csv_path):  # the evaluation refuses an empty submission: say it, go on
                 warnings.warn(f"{csv_path}: solver {variant} gave no estimate; it is not scored", stacklevel=2)
                 continue
-            scores = evaluate_bop19(csv_path, config.dataset_root, dataset=dataset.name, split=split,
+            scores = evaluate_bop19(csv_path, config.datasets_root, dataset=dataset.name, split=split,
                                     n_workers=config.n_workers,
                                     cache_dir=out_dir / "eval_cache", progress=config.progress)
             score_dir = out_dir / "scores" / csv_path.stem
@@ -303,14 +316,14 @@ def run(config: RunConfig) -> RunSummary:
         for variant, csv_path in summary.csv_paths.items():
             if not _has_estimates(csv_path):
                 continue
-            lit = evaluate_literature(csv_path, config.dataset_root, dataset.name, split, progress=False,
+            lit = evaluate_literature(csv_path, config.datasets_root, dataset.name, split, progress=False,
                                       image_set=config.image_set, min_score=config.min_score)
             summary.literature[variant] = {
                 "image_set": lit.image_set, "n_images": lit.n_images, "add_s_recall_pct": 100 * lit.add_s_recall.pooled,
                 "add_s_recall_per_object": {str(k): v for k, v in lit.add_s_recall.per_object.items()},
                 "auc_adds_pct": 100 * lit.auc_adds.pooled, "auc_add_s_pct": 100 * lit.auc_add_s.pooled}
     with atomic_write(out_dir / "run_summary.json") as handle:
-        payload = {"config": {k: str(v) if isinstance(v, Path) else v for k, v in asdict(config).items()},
+        payload = {"config": _summary_config(config),
                    "metadata": metadata, "label": run_label(metadata),
                    "csv_paths": {k: str(v) for k, v in summary.csv_paths.items()}, "scores": summary.scores,
                    "literature": summary.literature, "n_images": summary.n_images,

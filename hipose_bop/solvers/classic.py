@@ -32,6 +32,13 @@ __all__ = [
 _MIN_POINTS = 4
 
 
+def _single_threaded(o3d) -> None:
+    """Limit open3d to one thread: with several, a seeded RANSAC (and, in the last digits, ICP) gives a
+    different pose from run to run (seen on the demo's simulated predictions: A1, A1+icp,
+    hipose+icp_plane), so the seed would not fix the result; with one thread it does."""
+    o3d.utility.set_max_threads(1)
+
+
 @dataclass(frozen=True)
 class RansacConfig:
     """Open3D RANSAC + Kabsch (A1). Paper: 2 cm max distance, {4..30} points x {500..1500} iterations.
@@ -143,6 +150,7 @@ def solve_ransac(
     the correspondences within ``max_distance_mm`` of the RANSAC pose."""
     import open3d as o3d  # heavy import: only when RANSAC is used
 
+    _single_threaded(o3d)
     start = time.perf_counter()
     model, observed, idx, _ = correspondences_from_arrays(
         xyz_m, mask_prob, code_prob, tables, config.mask_threshold
@@ -201,6 +209,7 @@ def refine_icp(
     """
     import open3d as o3d  # heavy import (~2 s): only when ICP is used
 
+    _single_threaded(o3d)
     if not result.success:
         return result
     start = time.perf_counter()

@@ -68,6 +68,10 @@ def adi_error_mm(R_e: NDArray, t_e: NDArray, R_g: NDArray, t_g: NDArray, pts_mm)
     return metrics.adi(R_e, t_e, R_g, t_g, pts_mm)
 
 
+# The columns of a ComparisonRow that depend on the machine and its load, not on the seed.
+TIMING_FIELDS = ("median_time_ms", "p95_time_ms")
+
+
 @dataclass(frozen=True)
 class ComparisonRow:
     """One variant's summary; errors in degrees / mm, times in ms, recall in %."""
@@ -114,19 +118,18 @@ class SolverComparison:
     precision: list[PrecisionRow]
     instances: dict[str, InstanceOutcomes] = field(default_factory=dict)
 
-    def to_markdown(self) -> str:
-        """Both tables as Markdown."""
-        head = (
-            "| variant | n | success | ADD(-S) 0.1d (%) | med. rot (deg) | med. trans (mm) "
-            "| med. time (ms) | p95 time (ms) |"
-        )
-        lines = [head, "|" + "---|" * 8]
+    def to_markdown(self, timings: bool = True) -> str:
+        """Both tables as Markdown; ``timings=False`` leaves the time columns out (they differ on every run,
+        the rest is fixed by the seed)."""
+        head = "| variant | n | success | ADD(-S) 0.1d (%) | med. rot (deg) | med. trans (mm) |"
+        head += " med. time (ms) | p95 time (ms) |" if timings else ""
+        lines = [head, "|" + "---|" * (8 if timings else 6)]
         for r in self.rows:
-            lines.append(
+            line = (
                 f"| {r.variant} | {r.n_instances} | {r.n_success} | {r.add_s_recall_pct:.2f} | "
-                f"{r.median_rot_err_deg:.3f} | {r.median_trans_err_mm:.3f} | "
-                f"{r.median_time_ms:.2f} | {r.p95_time_ms:.2f} |"
+                f"{r.median_rot_err_deg:.3f} | {r.median_trans_err_mm:.3f} |"
             )
+            lines.append(line + (f" {r.median_time_ms:.2f} | {r.p95_time_ms:.2f} |" if timings else ""))
         if self.precision:
             width = max(len(p.per_level) for p in self.precision)
             lines += ["", "Per-iteration precision (% of fitted correspondences within 10 mm of GT)", ""]
@@ -137,12 +140,14 @@ class SolverComparison:
                 lines.append(f"| {p.variant} | {p.n_instances} | " + " | ".join(cells) + f" | {100 * p.final:.1f} |")
         return "\n".join(lines) + "\n"
 
-    def rows_csv(self) -> str:
+    def rows_csv(self, timings: bool = True) -> str:
+        """One CSV row per variant; ``timings=False`` leaves the time columns out (see ``to_markdown``)."""
+        fields = [k for k in ComparisonRow.__dataclass_fields__ if timings or k not in TIMING_FIELDS]
         buf = io.StringIO()
         writer = csv.writer(buf, lineterminator="\n")
-        writer.writerow(list(ComparisonRow.__dataclass_fields__))
+        writer.writerow(fields)
         for r in self.rows:
-            writer.writerow([getattr(r, k) for k in ComparisonRow.__dataclass_fields__])
+            writer.writerow([getattr(r, k) for k in fields])
         return buf.getvalue()
 
     def precision_csv(self) -> str:
@@ -268,11 +273,14 @@ def _instance_outcomes(
                             np.asarray(trans, dtype=np.float64), np.asarray(times, dtype=np.float64), table)
 
 
-def write_comparison(comparison: SolverComparison, out_dir: str, stem: str = "compare_solvers") -> list[str]:
-    """Write ``<stem>.csv``, ``<stem>_precision.csv`` and ``<stem>.md`` atomically; returns the paths."""
+def write_comparison(comparison: SolverComparison, out_dir: str, stem: str = "compare_solvers",
+                     timings: bool = True) -> list[str]:
+    """Write ``<stem>.csv``, ``<stem>_precision.csv`` and ``<stem>.md`` atomically; returns the paths.
+    ``timings=False``: without the time columns, so a rerun with the same seed writes the same bytes."""
     out = Path(out_dir)
     paths = [out / f"{stem}.csv", out / f"{stem}_precision.csv", out / f"{stem}.md"]
-    for path, text in zip(paths, (comparison.rows_csv(), comparison.precision_csv(), comparison.to_markdown())):
+    texts = (comparison.rows_csv(timings), comparison.precision_csv(), comparison.to_markdown(timings))
+    for path, text in zip(paths, texts):
         with atomic_write(path) as handle:
             handle.write(text)
     return [str(p) for p in paths]

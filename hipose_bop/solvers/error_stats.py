@@ -36,6 +36,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,6 +44,7 @@ from scipy.spatial import cKDTree
 from scipy.special import ndtri, owens_t
 
 from hipose_bop.encoding.labels import codes_to_bits
+from hipose_bop.solvers.bisection import bisect_decreasing
 from hipose_bop.solvers.hierarchical import hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
@@ -206,6 +208,346 @@ def _beta_moments(u: NDArray[np.float64]) -> tuple[float, float]:
     return (m * k, (1 - m) * k)
 
 
+@dataclass(frozen=True)
+class _Sample:
+    """One prediction as the accumulators see it: its GT, the (M, 16) wrong bits and (M,) first wrong
+    bit of its object points, their (M, 16) GT bits, and (N,) the points predicted foreground."""
+
+    prediction: Prediction
+    obj: SimulationObject
+    truth: PointTruth
+    wrong: NDArray[np.bool_]
+    first: NDArray[np.int64]
+    gt_bits: NDArray[np.bool_]
+    fg: NDArray[np.bool_]
+
+
+def _sample(prediction: Prediction, objects: Mapping[int, SimulationObject], visible_tol_mm: float) -> _Sample:
+    if prediction.obj_id not in objects:
+        raise ValueError(f"measure_error_statistics: no encoding for obj_id {prediction.obj_id}")
+    obj = objects[prediction.obj_id]
+    truth = point_truth(prediction, obj, visible_tol_mm)
+    wrong = _bit_errors(prediction, truth)
+    gt_bits = codes_to_bits(truth.gt_codes[truth.is_object]).astype(bool)
+    return _Sample(prediction, obj, truth, wrong, _first_error(wrong), gt_bits, prediction.mask_prob > 0.5)
+
+
+class _Accumulator(Protocol):
+    """One statistic (or the few read off the same data): fed every instance in order, then asked
+    for the ``ErrorStatistics`` fields it owns."""
+
+    def add(self, sample: _Sample) -> None: ...
+
+    def result(self) -> dict[str, Any]: ...
+
+
+class _InstanceCounts:
+    """n_instances and median_points (points per record)."""
+
+    def __init__(self) -> None:
+        self.n_points: list[int] = []
+
+    def add(self, sample: _Sample) -> None:
+        self.n_points.append(sample.prediction.xyz_m.shape[0])
+
+    def result(self) -> dict[str, Any]:
+        return {"n_instances": len(self.n_points), "median_points": int(np.median(self.n_points))}
+
+
+class _BitErrors:
+    """Bit accuracy, flip rate, first-error hazard and the flip rate after a first error, per level,
+    pooled over the object points; its pooled arrays also feed the bias, confidence and coherence."""
+
+    def __init__(self) -> None:
+        self._wrong: list[NDArray[np.bool_]] = []
+        self._first: list[NDArray[np.int64]] = []
+
+    def add(self, sample: _Sample) -> None:
+        self._wrong.append(sample.wrong)
+        self._first.append(sample.first)
+
+    @property
+    def n_object_points(self) -> int:
+        return sum(w.shape[0] for w in self._wrong)
+
+    def pooled(self) -> tuple[NDArray[np.bool_], NDArray[np.int64]]:
+        """(M, 16) wrong bits and (M,) first wrong bit of every object point, in instance order."""
+        return np.concatenate(self._wrong), np.concatenate(self._first)
+
+    def hazard(self) -> NDArray[np.float64]:
+        """(16,) P(bit j wrong | bits < j right)."""
+        _, first = self.pooled()
+        levels = np.arange(N_BITS)
+        at_risk = (first[:, None] >= levels).sum(axis=0)  # bits < j right
+        hits = (first[:, None] == levels).sum(axis=0)
+        return np.divide(hits, at_risk, out=np.zeros(N_BITS), where=at_risk > 0)
+
+    def result(self) -> dict[str, Any]:
+        wrong, first = self.pooled()
+        after_first = first[:, None] < np.arange(N_BITS)
+        after_n = after_first.sum(axis=0)
+        after = np.divide((wrong & after_first).sum(axis=0), after_n, out=np.full(N_BITS, 0.5), where=after_n > 0)
+        return {
+            "n_object_points": int(wrong.shape[0]),
+            "bit_accuracy": tuple(float(v) for v in 1.0 - wrong.mean(axis=0)),
+            "flip_rate": tuple(float(v) for v in wrong.mean(axis=0)),
+            "bit_hazard": tuple(float(v) for v in self.hazard()),
+            "after_flip_rate": tuple(float(v) for v in after),
+        }
+
+
+class _BitBias:
+    """bit_bias: the mean over instances of the noise-corrected |h0 - h1| per level over twice the
+    hazard (module docstring); levels where an instance has < 10 points on a side do not count."""
+
+    def __init__(self, bits: _BitErrors) -> None:
+        self.bits = bits
+        self._d2: list[NDArray[np.float64]] = []
+        self._var: list[NDArray[np.float64]] = []
+
+    def add(self, sample: _Sample) -> None:
+        d2, var = _hazard_split(sample.first, sample.gt_bits)
+        self._d2.append(d2)
+        self._var.append(var)
+
+    def result(self) -> dict[str, Any]:
+        hazard = self.bits.hazard()
+        d2, var = np.stack(self._d2), np.stack(self._var)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # levels without data: NaN, treated as no bias
+            spread = np.nanmean(np.sqrt(np.maximum(d2 - var, 0.0)), axis=0)
+        bias = np.clip(np.divide(np.nan_to_num(spread), 2 * hazard, out=np.zeros(N_BITS), where=hazard > 0), 0.0, 1.0)
+        return {"bit_bias": tuple(float(v) for v in bias)}
+
+
+def _confidence_histogram(conf: NDArray[np.float64], select: NDArray[np.bool_],
+                          edges: NDArray[np.float64]) -> tuple[tuple[float, ...], ...]:
+    """(16, B) counts of the confidences conf[:, j] where select[:, j], over ``edges``."""
+    rows = []
+    for j in range(N_BITS):
+        counts, _ = np.histogram(np.clip(conf[select[:, j], j], 0.5, 1.0), bins=edges)
+        rows.append(tuple(float(c) for c in counts))
+    return tuple(rows)
+
+
+class _ConfidenceHistograms:
+    """conf_bin_edges and the histograms of max(p, 1 - p) of the right and of the wrong bits."""
+
+    def __init__(self, bits: _BitErrors, edges: NDArray[np.float64]) -> None:
+        self.bits, self.edges = bits, edges
+        self._conf: list[NDArray[np.floating]] = []
+
+    def add(self, sample: _Sample) -> None:
+        code_prob = sample.prediction.code_prob[sample.truth.is_object]
+        self._conf.append(np.maximum(code_prob, 1.0 - code_prob))
+
+    def result(self) -> dict[str, Any]:
+        wrong, _ = self.bits.pooled()
+        conf = np.concatenate(self._conf).astype(np.float64)
+        return {
+            "conf_bin_edges": tuple(float(v) for v in self.edges),
+            "correct_conf_hist": _confidence_histogram(conf, ~wrong, self.edges),
+            "wrong_conf_hist": _confidence_histogram(conf, wrong, self.edges),
+        }
+
+
+@dataclass(frozen=True)
+class _CoherenceCounts:
+    """Pair counts per distance bin, pairs with both points wrong, nearest neighbours that are
+    wrong (of the wrong points), and sub-code bits that agree after a shared first error."""
+
+    pairs: NDArray[np.int64]
+    both: NDArray[np.float64]
+    nn_wrong: int = 0
+    nn_total: int = 0
+    agree: int = 0
+    agree_total: int = 0
+
+    def __add__(self, other: _CoherenceCounts) -> _CoherenceCounts:
+        return _CoherenceCounts(self.pairs + other.pairs, self.both + other.both, self.nn_wrong + other.nn_wrong,
+                                self.nn_total + other.nn_total, self.agree + other.agree,
+                                self.agree_total + other.agree_total)
+
+
+def _coherence_level(first: NDArray[np.int64]) -> tuple[int, float]:
+    """The first level where >= 20 % of the points are wrong (else the last level) and that rate."""
+    cdf = np.array([(first <= j).mean() for j in range(N_BITS)])
+    level = int(np.argmax(cdf >= 0.2)) if (cdf >= 0.2).any() else N_BITS - 1
+    return level, float(cdf[level])
+
+
+def _instance_coherence(xyz: NDArray[np.float64], first: NDArray[np.int64], bits: NDArray[np.bool_], level: int,
+                        edges: NDArray[np.float64]) -> _CoherenceCounts:
+    """Coherence counts of one instance's object points (>= 2): xyz (M, 3) mm, first (M,) first
+    wrong bit, bits (M, 16) predicted bits; "wrong" means first wrong bit <= level."""
+    e = first <= level
+    pairs_n = np.zeros(edges.size - 1, dtype=np.int64)
+    both = np.zeros(edges.size - 1)
+    tree = cKDTree(xyz)
+    pairs = tree.query_pairs(float(edges[-1]), output_type="ndarray")
+    if pairs.size:
+        b = np.searchsorted(edges, np.linalg.norm(xyz[pairs[:, 0]] - xyz[pairs[:, 1]], axis=1), side="right") - 1
+        ok = (b >= 0) & (b < edges.size - 1)
+        np.add.at(pairs_n, b[ok], 1)
+        np.add.at(both, b[ok], (e[pairs[:, 0]] & e[pairs[:, 1]])[ok])
+    nn = np.asarray(tree.query(xyz, k=2)[1])[:, 1]  # each point's nearest other point
+    # Sub-code agreement after a shared first error (bits j+1 .. j+4), vectorised by a window mask.
+    same = (first == first[nn]) & (first < N_BITS - 1)
+    levels = np.arange(N_BITS)
+    window = (levels > first[same, None]) & (levels <= first[same, None] + 4)
+    return _CoherenceCounts(pairs_n, both, int((e & e[nn]).sum()), int(e.sum()),
+                            int(((bits[same] == bits[nn[same]]) & window).sum()), int(window.sum()))
+
+
+class _SpatialCoherence:
+    """coherence_* (indicator and latent correlations by distance, fitted length),
+    neighbour_wrong_fraction and after_neighbour_agreement (module docstring)."""
+
+    def __init__(self, bits: _BitErrors, edges: NDArray[np.float64]) -> None:
+        self.bits, self.edges = bits, edges
+        self._instances: list[tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.bool_]]] = []
+
+    def add(self, sample: _Sample) -> None:
+        on = sample.truth.is_object
+        self._instances.append((sample.truth.xyz_mm[on], sample.first, sample.prediction.code_prob[on] > 0.5))
+
+    def result(self) -> dict[str, Any]:
+        level, rate = _coherence_level(self.bits.pooled()[1])  # the level needs every instance first
+        counts = _CoherenceCounts(np.zeros(self.edges.size - 1, dtype=np.int64), np.zeros(self.edges.size - 1))
+        for xyz, first, bits in self._instances:
+            if xyz.shape[0] >= 2:
+                counts = counts + _instance_coherence(xyz, first, bits, level, self.edges)
+        joint = np.divide(counts.both, counts.pairs, out=np.full(counts.both.shape, np.nan), where=counts.pairs > 0)
+        if 0.0 < rate < 1.0:
+            indicator = (joint - rate**2) / (rate * (1 - rate))
+            latent = _latent_correlation(np.nan_to_num(joint, nan=rate**2), rate)
+            latent[counts.pairs == 0] = np.nan
+        else:
+            indicator = latent = np.full(joint.shape, np.nan)
+        centres = 0.5 * (self.edges[:-1] + self.edges[1:])
+        return {
+            "coherence_level": level,
+            "coherence_error_rate": rate,
+            "coherence_edges_mm": tuple(float(v) for v in self.edges),
+            "coherence_pairs": tuple(int(v) for v in counts.pairs),
+            "coherence_indicator_corr": tuple(float(v) for v in indicator),
+            "coherence_latent_corr": tuple(float(v) for v in latent),
+            "coherence_mm": _fit_length(centres, latent) if 0.0 < rate < 1.0 else 0.0,
+            "neighbour_wrong_fraction": counts.nn_wrong / counts.nn_total if counts.nn_total else float("nan"),
+            "after_neighbour_agreement": counts.agree / counts.agree_total if counts.agree_total else float("nan"),
+        }
+
+
+class _MaskByBoundary:
+    """Mask false negatives (object points) and false positives (background points) per bin of the
+    boundary distance, their point counts and the overall rates."""
+
+    def __init__(self, edges: NDArray[np.float64]) -> None:
+        self.edges = edges
+        self.fn, self.obj = np.zeros(edges.size - 1), np.zeros(edges.size - 1)
+        self.fp, self.bg = np.zeros(edges.size - 1), np.zeros(edges.size - 1)
+
+    def add(self, sample: _Sample) -> None:
+        on, fg = sample.truth.is_object, sample.fg
+        b = np.clip(np.searchsorted(self.edges, sample.truth.boundary_mm, side="right") - 1, 0, self.edges.size - 2)
+        np.add.at(self.obj, b[on], 1)
+        np.add.at(self.fn, b[on & ~fg], 1)
+        np.add.at(self.bg, b[~on], 1)
+        np.add.at(self.fp, b[~on & fg], 1)
+
+    def result(self) -> dict[str, Any]:
+        fn_rate = np.divide(self.fn, self.obj, out=np.zeros_like(self.fn), where=self.obj > 0)
+        fp_rate = np.divide(self.fp, self.bg, out=np.zeros_like(self.fp), where=self.bg > 0)
+        return {
+            "n_background_points": int(self.bg.sum()),
+            "boundary_edges_mm": tuple(float(v) for v in self.edges),
+            "mask_fn_by_boundary": tuple(float(v) for v in fn_rate),
+            "mask_fp_by_boundary": tuple(float(v) for v in fp_rate),
+            "mask_object_counts": tuple(int(v) for v in self.obj),
+            "mask_background_counts": tuple(int(v) for v in self.bg),
+            "mask_fn_rate": float(self.fn.sum() / max(self.obj.sum(), 1)),
+            "mask_fp_rate": float(self.fp.sum() / max(self.bg.sum(), 1)),
+        }
+
+
+class _MaskConfidence:
+    """mask_conf_ab: Beta law of |2 mask_prob - 1| over every point."""
+
+    def __init__(self) -> None:
+        self._u: list[NDArray[np.float64]] = []
+
+    def add(self, sample: _Sample) -> None:
+        self._u.append(np.abs(2.0 * np.asarray(sample.prediction.mask_prob, dtype=np.float64) - 1.0))
+
+    def result(self) -> dict[str, Any]:
+        return {"mask_conf_ab": _beta_moments(np.clip(np.concatenate(self._u), 1e-6, 1 - 1e-6))}
+
+
+class _InstanceMaskRecall:
+    """Mask recall of each instance with >= 20 object points and its Beta law (50, 1 below two)."""
+
+    def __init__(self) -> None:
+        self._recalls: list[float] = []
+
+    def add(self, sample: _Sample) -> None:
+        if sample.truth.is_object.sum() >= 20:
+            self._recalls.append(float(sample.fg[sample.truth.is_object].mean()))
+
+    def result(self) -> dict[str, Any]:
+        recalls = self._recalls
+        ab = _beta_moments(np.clip(np.asarray(recalls), 1e-3, 1 - 1e-3)) if len(recalls) >= 2 else (50.0, 1.0)
+        return {"instance_mask_recall": tuple(recalls), "instance_mask_recall_ab": ab}
+
+
+class _InputPrecision:
+    """input_precision: mean first-iteration precision over the instances that have one."""
+
+    def __init__(self) -> None:
+        self._values: list[float] = []
+
+    def add(self, sample: _Sample) -> None:
+        self._values.append(input_precision(sample.prediction, sample.obj.code_points_mm))
+
+    def result(self) -> dict[str, Any]:
+        finite = np.isfinite(self._values).any()
+        return {"input_precision": float(np.nanmean(self._values)) if finite else float("nan")}
+
+
+class _ResidualOffsets:
+    """residual_bias_mm / residual_rms_mm: medians over instances of |mean| and RMS of the residuals."""
+
+    def __init__(self) -> None:
+        self._values: list[tuple[float, float]] = []
+
+    def add(self, sample: _Sample) -> None:
+        self._values.append(_residual_bias_rms(sample.prediction, sample.obj))
+
+    def result(self) -> dict[str, Any]:
+        if not self._values:
+            return {"residual_bias_mm": float("nan"), "residual_rms_mm": float("nan")}
+        return {"residual_bias_mm": float(np.nanmedian([r[0] for r in self._values])),
+                "residual_rms_mm": float(np.nanmedian([r[1] for r in self._values]))}
+
+
+def _accumulators(conf_edges: NDArray[np.float64], boundary_edges_mm: NDArray[np.float64],
+                  coherence_edges_mm: NDArray[np.float64]) -> tuple[_BitErrors, tuple[_Accumulator, ...]]:
+    """The table of statistics: each accumulator owns some ``ErrorStatistics`` fields, together all
+    of them. The bit errors come first and are shared: bias, confidences and coherence read them."""
+    bits = _BitErrors()
+    return bits, (
+        _InstanceCounts(),
+        bits,
+        _BitBias(bits),
+        _ConfidenceHistograms(bits, conf_edges),
+        _SpatialCoherence(bits, coherence_edges_mm),
+        _MaskByBoundary(boundary_edges_mm),
+        _MaskConfidence(),
+        _InstanceMaskRecall(),
+        _InputPrecision(),
+        _ResidualOffsets(),
+    )
+
+
 def measure_error_statistics(
     predictions: Sequence[Prediction],
     objects: Mapping[int, SimulationObject],
@@ -220,136 +562,19 @@ def measure_error_statistics(
     """
     if not predictions:
         raise ValueError("measure_error_statistics: no predictions")
-    conf_edges = np.asarray(conf_bin_edges, dtype=np.float64)
-    b_edges = np.asarray(boundary_edges_mm, dtype=np.float64)
-    c_edges = np.asarray(coherence_edges_mm, dtype=np.float64)
-    wrong_all, first_all, conf_all, per_instance, bias_terms = [], [], [], [], []
-    fn_count, obj_count = np.zeros(b_edges.size - 1), np.zeros(b_edges.size - 1)
-    fp_count, bg_count = np.zeros(b_edges.size - 1), np.zeros(b_edges.size - 1)
-    mask_u, n_points, precisions, recalls, residuals = [], [], [], [], []
-    for p in predictions:
-        if p.obj_id not in objects:
-            raise ValueError(f"measure_error_statistics: no encoding for obj_id {p.obj_id}")
-        truth = point_truth(p, objects[p.obj_id], visible_tol_mm)
-        wrong = _bit_errors(p, truth)
-        first = _first_error(wrong)
-        wrong_all.append(wrong)
-        first_all.append(first)
-        bias_terms.append(_hazard_split(first, codes_to_bits(truth.gt_codes[truth.is_object]).astype(bool)))
-        conf_all.append(np.maximum(p.code_prob[truth.is_object], 1.0 - p.code_prob[truth.is_object]))
-        per_instance.append((truth.xyz_mm[truth.is_object], first, p.code_prob[truth.is_object] > 0.5))
-        fg = p.mask_prob > 0.5
-        b = np.clip(np.searchsorted(b_edges, truth.boundary_mm, side="right") - 1, 0, b_edges.size - 2)
-        np.add.at(obj_count, b[truth.is_object], 1)
-        np.add.at(fn_count, b[truth.is_object & ~fg], 1)
-        np.add.at(bg_count, b[~truth.is_object], 1)
-        np.add.at(fp_count, b[~truth.is_object & fg], 1)
-        mask_u.append(np.abs(2.0 * np.asarray(p.mask_prob, dtype=np.float64) - 1.0))
-        if truth.is_object.sum() >= 20:
-            recalls.append(float(fg[truth.is_object].mean()))
-        n_points.append(p.xyz_m.shape[0])
-        precisions.append(input_precision(p, objects[p.obj_id].code_points_mm))
-        residuals.append(_residual_bias_rms(p, objects[p.obj_id]))
-    wrong = np.concatenate(wrong_all)
-    first = np.concatenate(first_all)
-    conf = np.concatenate(conf_all).astype(np.float64)
-    if wrong.shape[0] == 0:
+    bits, table = _accumulators(np.asarray(conf_bin_edges, dtype=np.float64),
+                                np.asarray(boundary_edges_mm, dtype=np.float64),
+                                np.asarray(coherence_edges_mm, dtype=np.float64))
+    for prediction in predictions:
+        sample = _sample(prediction, objects, visible_tol_mm)
+        for accumulator in table:
+            accumulator.add(sample)
+    if bits.n_object_points == 0:
         raise ValueError("measure_error_statistics: no prediction point lies on its object")
-    levels = np.arange(N_BITS)
-    at_risk = (first[:, None] >= levels).sum(axis=0)  # bits < j right
-    hazard = np.divide((first[:, None] == levels).sum(axis=0), at_risk, out=np.zeros(N_BITS), where=at_risk > 0)
-    # Mean over instances of the noise-corrected |h0 - h1| per level (NaN where a side has < 10 points).
-    d2, var = np.stack([t[0] for t in bias_terms]), np.stack([t[1] for t in bias_terms])
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # levels without data: NaN, treated as no bias
-        spread = np.nanmean(np.sqrt(np.maximum(d2 - var, 0.0)), axis=0)
-    bias = np.clip(np.divide(np.nan_to_num(spread), 2 * hazard, out=np.zeros(N_BITS), where=hazard > 0), 0.0, 1.0)
-    after_n = (first[:, None] < levels).sum(axis=0)
-    after = np.divide((wrong & (first[:, None] < levels)).sum(axis=0), after_n,
-                      out=np.full(N_BITS, 0.5), where=after_n > 0)
-
-    def hist(select: NDArray[np.bool_]) -> tuple[tuple[float, ...], ...]:
-        rows = []
-        for j in range(N_BITS):
-            counts, _ = np.histogram(np.clip(conf[select[:, j], j], 0.5, 1.0), bins=conf_edges)
-            rows.append(tuple(float(c) for c in counts))
-        return tuple(rows)
-
-    # Coherence at the first level where >= 20 % of the points are wrong (else the last level).
-    cdf = np.array([(first <= j).mean() for j in range(N_BITS)])
-    level = int(np.argmax(cdf >= 0.2)) if (cdf >= 0.2).any() else N_BITS - 1
-    rate = float(cdf[level])
-    pairs_n = np.zeros(c_edges.size - 1, dtype=np.int64)
-    both = np.zeros(c_edges.size - 1)
-    nn_wrong, nn_total, agree, agree_total = 0, 0, 0, 0
-    for xyz, f, bits in per_instance:
-        if xyz.shape[0] < 2:
-            continue
-        e = f <= level
-        tree = cKDTree(xyz)
-        pairs = tree.query_pairs(float(c_edges[-1]), output_type="ndarray")
-        if pairs.size:
-            d = np.linalg.norm(xyz[pairs[:, 0]] - xyz[pairs[:, 1]], axis=1)
-            b = np.searchsorted(c_edges, d, side="right") - 1
-            ok = (b >= 0) & (b < c_edges.size - 1)
-            np.add.at(pairs_n, b[ok], 1)
-            np.add.at(both, b[ok], (e[pairs[:, 0]] & e[pairs[:, 1]])[ok])
-        nn = np.asarray(tree.query(xyz, k=2)[1])  # (N, 2) indices: each point itself, then its nearest
-        nn_wrong += int((e & e[nn[:, 1]]).sum())
-        nn_total += int(e.sum())
-        # Sub-code agreement after a shared first error (bits j+1 .. j+4), vectorised by a window mask.
-        same = (f == f[nn[:, 1]]) & (f < N_BITS - 1)
-        window = (levels > f[same, None]) & (levels <= f[same, None] + 4)
-        agree += int(((bits[same] == bits[nn[same, 1]]) & window).sum())
-        agree_total += int(window.sum())
-    joint = np.divide(both, pairs_n, out=np.full(both.shape, np.nan), where=pairs_n > 0)
-    if 0.0 < rate < 1.0:
-        indicator = (joint - rate**2) / (rate * (1 - rate))
-        latent = _latent_correlation(np.nan_to_num(joint, nan=rate**2), rate)
-        latent[pairs_n == 0] = np.nan
-    else:
-        indicator = latent = np.full(joint.shape, np.nan)
-    centres = 0.5 * (c_edges[:-1] + c_edges[1:])
-    mask_all = np.clip(np.concatenate(mask_u), 1e-6, 1 - 1e-6)
-    return ErrorStatistics(
-        n_instances=len(predictions),
-        n_object_points=int(wrong.shape[0]),
-        n_background_points=int(bg_count.sum()),
-        median_points=int(np.median(n_points)),
-        bit_accuracy=tuple(float(v) for v in 1.0 - wrong.mean(axis=0)),
-        flip_rate=tuple(float(v) for v in wrong.mean(axis=0)),
-        bit_hazard=tuple(float(v) for v in hazard),
-        after_flip_rate=tuple(float(v) for v in after),
-        bit_bias=tuple(float(v) for v in bias),
-        conf_bin_edges=tuple(float(v) for v in conf_edges),
-        correct_conf_hist=hist(~wrong),
-        wrong_conf_hist=hist(wrong),
-        coherence_level=level,
-        coherence_error_rate=rate,
-        coherence_edges_mm=tuple(float(v) for v in c_edges),
-        coherence_pairs=tuple(int(v) for v in pairs_n),
-        coherence_indicator_corr=tuple(float(v) for v in indicator),
-        coherence_latent_corr=tuple(float(v) for v in latent),
-        coherence_mm=_fit_length(centres, latent) if 0.0 < rate < 1.0 else 0.0,
-        neighbour_wrong_fraction=nn_wrong / nn_total if nn_total else float("nan"),
-        after_neighbour_agreement=agree / agree_total if agree_total else float("nan"),
-        boundary_edges_mm=tuple(float(v) for v in b_edges),
-        mask_fn_by_boundary=tuple(float(v) for v in np.divide(fn_count, obj_count, out=np.zeros_like(fn_count),
-                                                              where=obj_count > 0)),
-        mask_fp_by_boundary=tuple(float(v) for v in np.divide(fp_count, bg_count, out=np.zeros_like(fp_count),
-                                                              where=bg_count > 0)),
-        mask_object_counts=tuple(int(v) for v in obj_count),
-        mask_background_counts=tuple(int(v) for v in bg_count),
-        mask_fn_rate=float(fn_count.sum() / max(obj_count.sum(), 1)),
-        mask_fp_rate=float(fp_count.sum() / max(bg_count.sum(), 1)),
-        mask_conf_ab=_beta_moments(mask_all),
-        instance_mask_recall=tuple(recalls),
-        instance_mask_recall_ab=_beta_moments(np.clip(np.asarray(recalls), 1e-3, 1 - 1e-3)) if len(recalls) >= 2
-        else (50.0, 1.0),
-        input_precision=float(np.nanmean(precisions)) if np.isfinite(precisions).any() else float("nan"),
-        residual_bias_mm=float(np.nanmedian([r[0] for r in residuals])) if residuals else float("nan"),
-        residual_rms_mm=float(np.nanmedian([r[1] for r in residuals])) if residuals else float("nan"),
-    )
+    fields: dict[str, Any] = {}
+    for accumulator in table:
+        fields.update(accumulator.result())
+    return ErrorStatistics(**fields)
 
 
 def _hazard_split(first: NDArray[np.int64], gt_bits: NDArray[np.bool_], min_points: int = 10):
@@ -471,18 +696,11 @@ def scale_to_precision(
         sims = simulate_like(predictions, objects, cfg, seed)
         return float(np.nanmean([input_precision(s, objects[s.obj_id].code_points_mm) for s in sims]))
 
-    lo, hi = 0.0, max_scale
-    p_lo, p_hi = precision_at(lo), precision_at(hi)
+    p_lo, p_hi = precision_at(0.0), precision_at(max_scale)
     if not p_hi <= target_precision <= p_lo:
         raise ValueError(f"scale_to_precision: target {target_precision} outside [{p_hi:.3f}, {p_lo:.3f}] reached by "
                          f"error_scale 0 .. {max_scale}")
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        if precision_at(mid) > target_precision:
-            lo = mid
-        else:
-            hi = mid
-    scale = round(0.5 * (lo + hi), 4)
+    scale = round(bisect_decreasing(precision_at, target_precision, 0.0, max_scale, iterations), 4)
     return replace(config, error_scale=scale), precision_at(scale)
 
 

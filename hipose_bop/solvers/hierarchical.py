@@ -267,6 +267,173 @@ def _is_degenerate(S: NDArray[np.float64]) -> bool:
     return not (S[0] > 0 and S[1] > _RANK_TOL * S[0])
 
 
+@dataclass(frozen=True)
+class _Correspondences:
+    """The foreground points with a defined code (input order) and their order by trust depth.
+
+    X_mm (P, 3) observed points, codes (P,) hard 16-bit codes, trust (P,) trust depths k_p, input_idx
+    (P,) their rows in the network arrays; order (P,) sorts them by trust depth (stable) and the
+    ``*_sorted`` arrays are in that order. n_input: rows of the network arrays; n_foreground:
+    foreground rows before the undefined codes were dropped; gt_ok (P,) true correspondences or None.
+    """
+
+    X_mm: NDArray[np.float64]
+    codes: NDArray[np.int64]
+    trust: NDArray[np.int64]
+    input_idx: NDArray[np.int64]
+    order: NDArray[np.int64]
+    trust_sorted: NDArray[np.int64]
+    X_sorted: NDArray[np.float64]
+    codes_sorted: NDArray[np.int64]
+    n_input: int
+    n_foreground: int
+    gt_ok: NDArray[np.bool_] | None
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.codes.size)
+
+
+def _correspondences(
+    xyz_m: ArrayLike,
+    mask_prob: ArrayLike,
+    code_prob: ArrayLike,
+    tables: RegionTables,
+    config: HierarchicalConfig,
+    R_gt: ArrayLike | None,
+    t_gt_mm: ArrayLike | None,
+) -> _Correspondences | SolverResult:
+    """Validated foreground correspondences, or the failure result when too few are left."""
+    xyz, mask, code = validate_network_arrays(xyz_m, mask_prob, code_prob, "solve_hierarchical")
+    if tables.n_bits != N_BITS:
+        raise ValueError(f"solve_hierarchical: tables must be 16-bit; got n_bits={tables.n_bits}")
+    n_input = xyz.shape[0]
+    fg_idx = np.flatnonzero(mask > config.mask_threshold)
+    if fg_idx.size <= _MIN_POINTS:
+        return failure_result(n_input, "too few foreground points", n_foreground=int(fg_idx.size))
+    X = 1000.0 * xyz[fg_idx].astype(np.float64)
+    pc = code[fg_idx]
+    codes = hard_codes_from_probs(pc)
+    valid = ~np.isnan(tables.code_points_mm[codes, 0])
+    X, pc, codes, fg_idx = X[valid], pc[valid], codes[valid], fg_idx[valid]
+    if codes.size <= _MIN_POINTS:
+        return failure_result(n_input, "too few points with a defined code", n_foreground=int(codes.size))
+    gt_ok = None
+    if R_gt is not None and t_gt_mm is not None:
+        gt_ok = gt_inliers_from_codes(X, codes, tables.code_points_mm, R_gt, t_gt_mm, config.gt_tolerance_mm)
+    k = trust_depth_from_probs(pc, min(config.initial_bit, N_BITS - 1), config.trust_band)
+    # Sorting by trust depth makes every prefix-length group a contiguous slice at every level
+    # (length = min(k + 1 + i, 16) is monotone in k); Kabsch and thresholds keep the input order.
+    order = np.argsort(k, kind="stable")
+    return _Correspondences(X, codes, k, fg_idx, order, k[order], X[order], codes[order], n_input, int(valid.size),
+                            gt_ok)
+
+
+def _level_pose(
+    corr: _Correspondences, tables: RegionTables, fit: NDArray[np.bool_], level: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Kabsch of the ``fit`` points onto their region centres at ``level`` (prefix k_p + 1 + level bits)."""
+    lengths_fit = np.minimum(corr.trust[fit] + 1 + level, N_BITS)
+    heap_rows = (np.int64(1) << lengths_fit) + (corr.codes[fit] >> (N_BITS - lengths_fit))
+    centers_fit = tables.centers_mm.take(heap_rows, axis=0)
+    return kabsch_reference(centers_fit, corr.X_mm[fit])
+
+
+def _level_distances(
+    corr: _Correspondences, tables: RegionTables, R: NDArray[np.float64], t: NDArray[np.float64], level: int,
+    exact: bool,
+) -> tuple[NDArray[np.float64], int]:
+    """(P,) distance of every point to its region at ``level`` under (R, t), input order, and the
+    shortest prefix length of the level."""
+    lengths_sorted = np.minimum(corr.trust_sorted + 1 + level, N_BITS)
+    bounds = np.searchsorted(lengths_sorted, np.arange(N_BITS + 2))
+    groups = [(b, int(bounds[b]), int(bounds[b + 1])) for b in range(N_BITS + 1) if bounds[b + 1] > bounds[b]]
+    prefixes_sorted = corr.codes_sorted >> (N_BITS - lengths_sorted)
+    d = np.empty(corr.n_valid)
+    distance_fn = _region_min_distance if exact else _region_min_distance_fast
+    d[corr.order] = distance_fn(R, t, corr.X_sorted, prefixes_sorted, groups, tables)
+    return d, int(lengths_sorted[0])
+
+
+@dataclass(frozen=True)
+class _Pruned:
+    """What the pruning levels leave: the survivors of every level, the last level's fit set and
+    pose (R, t, singular values S), and the per-level statistics."""
+
+    survivors: NDArray[np.bool_]
+    fit: NDArray[np.bool_]
+    R: NDArray[np.float64]
+    t: NDArray[np.float64]
+    S: NDArray[np.float64]
+    levels: LevelStats
+
+
+def _prune_levels(corr: _Correspondences, tables: RegionTables, config: HierarchicalConfig) -> _Pruned | SolverResult:
+    """The pruning iterations (levels initial_bit .. 16; none for initial_bit 16), or the failure
+    result when a level has no point left to fit."""
+    n = config.initial_bit
+    n_levels = 0 if n == N_BITS else N_BITS + 1 - n  # 16: one Kabsch on every point-to-point correspondence
+    keep = np.ones(corr.n_valid, dtype=bool)
+    survivors = np.ones(corr.n_valid, dtype=bool)
+    stats = {key: np.zeros(n_levels, dtype=np.int64) for key in ("prefix_bits", "n_fit", "n_kept", "n_survivors")}
+    thresholds = np.zeros(n_levels)
+    precision = np.full(n_levels, np.nan)
+    R, t, S = np.eye(3), np.zeros(3), np.zeros(3)
+    fit = keep
+    for i in range(n_levels):
+        fit = survivors if (config.cumulative and i > 0) else keep
+        if not fit.any():
+            return failure_result(corr.n_input, f"every point pruned before level {i}", n_foreground=corr.n_valid)
+        R, t, S = _level_pose(corr, tables, fit, i)
+        d, prefix_bits = _level_distances(corr, tables, R, t, i, config.exact_distances)
+        threshold = np.mean(d) if config.use_mean else percentile_linear(d, config.percentile)
+        keep = d < threshold
+        # Points trusted deeper than this level are exempt from its pruning.
+        flags = keep | (corr.trust > n + i) if n + i < N_BITS else keep
+        survivors = survivors & flags
+        stats["prefix_bits"][i] = prefix_bits
+        stats["n_fit"][i] = fit.sum()
+        stats["n_kept"][i] = keep.sum()
+        stats["n_survivors"][i] = survivors.sum()
+        thresholds[i] = threshold
+        if corr.gt_ok is not None:
+            precision[i] = corr.gt_ok[fit].mean()
+    levels = LevelStats(prefix_bits=stats["prefix_bits"], n_fit=stats["n_fit"], n_kept=stats["n_kept"],
+                        n_survivors=stats["n_survivors"], threshold_mm=thresholds, precision_fit=precision)
+    return _Pruned(survivors, fit, R, t, S, levels)
+
+
+def _final_result(corr: _Correspondences, tables: RegionTables, pruned: _Pruned, start: float) -> SolverResult:
+    """The pose on the intersection of every level's survivors (the last level's when too few
+    survive), its failure checks, inlier mask and diagnostics."""
+    final = pruned.survivors
+    if final.sum() > _MIN_POINTS:
+        # After the last level every prefix has 16 bits: the centres are the code points themselves.
+        R, t, S = kabsch_reference(tables.code_points_mm[corr.codes[final]], corr.X_mm[final])
+        used = final
+    else:
+        R, t, S = pruned.R, pruned.t, pruned.S
+        used = pruned.fit  # the original keeps the last level's pose
+    if not np.isfinite(t).all() or not np.isfinite(R).all():
+        return failure_result(corr.n_input, "non-finite pose", n_foreground=corr.n_valid)
+    if _is_degenerate(S):
+        return failure_result(corr.n_input, "degenerate (collinear) correspondences", n_foreground=corr.n_valid)
+    inlier_mask = np.zeros(corr.n_input, dtype=bool)
+    inlier_mask[corr.input_idx[used]] = True
+    diagnostics: dict[str, float | int | str] = {
+        "n_foreground": corr.n_foreground,
+        "n_valid": corr.n_valid,
+        "n_final": int(used.sum()),
+        "final_is_intersection": int(final.sum() > _MIN_POINTS),
+        "time_s": time.perf_counter() - start,
+    }
+    if corr.gt_ok is not None:
+        diagnostics["precision_input"] = float(corr.gt_ok.mean())
+        diagnostics["precision_final"] = float(corr.gt_ok[used].mean())
+    return SolverResult(R=R, t_mm=t, success=True, inlier_mask=inlier_mask, diagnostics=diagnostics,
+                        levels=pruned.levels)
+
+
 def solve_hierarchical_arrays(
     xyz_m: ArrayLike,
     mask_prob: ArrayLike,
@@ -290,106 +457,13 @@ def solve_hierarchical_arrays(
         SolverResult with the pose (mm), the final inlier mask over the N inputs and ``levels``.
     """
     start = time.perf_counter()
-    xyz, mask, code = validate_network_arrays(xyz_m, mask_prob, code_prob, "solve_hierarchical")
-    if tables.n_bits != N_BITS:
-        raise ValueError(f"solve_hierarchical: tables must be 16-bit; got n_bits={tables.n_bits}")
-    n_input = xyz.shape[0]
-    fg_idx = np.flatnonzero(mask > config.mask_threshold)
-    if fg_idx.size <= _MIN_POINTS:
-        return failure_result(n_input, "too few foreground points", n_foreground=int(fg_idx.size))
-    X = 1000.0 * xyz[fg_idx].astype(np.float64)
-    pc = code[fg_idx]
-    codes = hard_codes_from_probs(pc)
-    valid = ~np.isnan(tables.code_points_mm[codes, 0])
-    X, pc, codes, fg_idx = X[valid], pc[valid], codes[valid], fg_idx[valid]
-    n_valid = int(codes.size)
-    if n_valid <= _MIN_POINTS:
-        return failure_result(n_input, "too few points with a defined code", n_foreground=n_valid)
-
-    gt_ok = None
-    if R_gt is not None and t_gt_mm is not None:
-        gt_ok = gt_inliers_from_codes(X, codes, tables.code_points_mm, R_gt, t_gt_mm, config.gt_tolerance_mm)
-
-    n = config.initial_bit
-    n_levels = N_BITS + 1 - n
-    if n == N_BITS:
-        n_levels = 0  # "directly use the 16th bit": one Kabsch on every point-to-point correspondence
-    k = trust_depth_from_probs(pc, min(n, N_BITS - 1), config.trust_band)
-
-    # Sorting by trust depth makes every prefix-length group a contiguous slice at every level
-    # (length = min(k + 1 + i, 16) is monotone in k); Kabsch and thresholds keep the input order.
-    order = np.argsort(k, kind="stable")
-    k_sorted = k[order]
-    X_sorted = X[order]
-    codes_sorted = codes[order]
-    keep = np.ones(n_valid, dtype=bool)
-    survivors = np.ones(n_valid, dtype=bool)
-    stats = {key: np.zeros(n_levels, dtype=np.int64) for key in ("prefix_bits", "n_fit", "n_kept", "n_survivors")}
-    thresholds = np.zeros(n_levels)
-    precision = np.full(n_levels, np.nan)
-    R = np.eye(3)
-    t = np.zeros(3)
-    S = np.zeros(3)
-    fit = keep
-    for i in range(n_levels):
-        fit = survivors if (config.cumulative and i > 0) else keep
-        if not fit.any():
-            return failure_result(n_input, f"every point pruned before level {i}", n_foreground=n_valid)
-        lengths_fit = np.minimum(k[fit] + 1 + i, N_BITS)
-        heap_rows = (np.int64(1) << lengths_fit) + (codes[fit] >> (N_BITS - lengths_fit))
-        centers_fit = tables.centers_mm.take(heap_rows, axis=0)
-        R, t, S = kabsch_reference(centers_fit, X[fit])
-        lengths_sorted = np.minimum(k_sorted + 1 + i, N_BITS)
-        bounds = np.searchsorted(lengths_sorted, np.arange(N_BITS + 2))
-        groups = [(b, int(bounds[b]), int(bounds[b + 1])) for b in range(N_BITS + 1) if bounds[b + 1] > bounds[b]]
-        prefixes_sorted = codes_sorted >> (N_BITS - lengths_sorted)
-        d = np.empty(n_valid)
-        distance_fn = _region_min_distance if config.exact_distances else _region_min_distance_fast
-        d[order] = distance_fn(R, t, X_sorted, prefixes_sorted, groups, tables)
-        threshold = np.mean(d) if config.use_mean else percentile_linear(d, config.percentile)
-        keep = d < threshold
-        flags = keep | (k > n + i) if n + i < N_BITS else keep
-        survivors = survivors & flags
-        stats["prefix_bits"][i] = lengths_sorted[0]
-        stats["n_fit"][i] = fit.sum()
-        stats["n_kept"][i] = keep.sum()
-        stats["n_survivors"][i] = survivors.sum()
-        thresholds[i] = threshold
-        if gt_ok is not None:
-            precision[i] = gt_ok[fit].mean()
-
-    final = survivors
-    if final.sum() > _MIN_POINTS:
-        # After the last level every prefix has 16 bits: the centres are the code points themselves.
-        R, t, S = kabsch_reference(tables.code_points_mm[codes[final]], X[final])
-        used = final
-    else:
-        used = fit  # the original keeps the last level's pose
-    if not np.isfinite(t).all() or not np.isfinite(R).all():
-        return failure_result(n_input, "non-finite pose", n_foreground=n_valid)
-    if _is_degenerate(S):
-        return failure_result(n_input, "degenerate (collinear) correspondences", n_foreground=n_valid)
-    inlier_mask = np.zeros(n_input, dtype=bool)
-    inlier_mask[fg_idx[used]] = True
-    diagnostics: dict[str, float | int | str] = {
-        "n_foreground": int(valid.size),
-        "n_valid": n_valid,
-        "n_final": int(used.sum()),
-        "final_is_intersection": int(final.sum() > _MIN_POINTS),
-        "time_s": time.perf_counter() - start,
-    }
-    if gt_ok is not None:
-        diagnostics["precision_input"] = float(gt_ok.mean())
-        diagnostics["precision_final"] = float(gt_ok[used].mean())
-    levels = LevelStats(
-        prefix_bits=stats["prefix_bits"],
-        n_fit=stats["n_fit"],
-        n_kept=stats["n_kept"],
-        n_survivors=stats["n_survivors"],
-        threshold_mm=thresholds,
-        precision_fit=precision,
-    )
-    return SolverResult(R=R, t_mm=t, success=True, inlier_mask=inlier_mask, diagnostics=diagnostics, levels=levels)
+    corr = _correspondences(xyz_m, mask_prob, code_prob, tables, config, R_gt, t_gt_mm)
+    if isinstance(corr, SolverResult):
+        return corr
+    pruned = _prune_levels(corr, tables, config)
+    if isinstance(pruned, SolverResult):
+        return pruned
+    return _final_result(corr, tables, pruned, start)
 
 
 def solve_reference(

@@ -45,7 +45,7 @@ what ``hipose_bop.solvers.error_stats.fit_simulation_config`` fills from a netwo
 ``error_scale`` also multiplies ``bit_hazard`` and ``mask_fp_by_boundary``.
 
 Preset ``paper_lmo`` is calibrated (``calibrate_error_scale``) so that on the real LM-O can frame
-(tests/data/lmo_real_frame, scene 2 image 3) 66.1 % of the foreground correspondences with a defined
+(tests/fixtures/lmo_real_frame, scene 2 image 3) 66.1 % of the foreground correspondences with a defined
 code lie within 10 mm of GT before pruning: the paper's Tab. 2 first-iteration precision.
 """
 
@@ -61,7 +61,9 @@ from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
 from hipose_bop.config_loading import load_dataclass
+from hipose_bop.deprecation import deprecated_alias
 from hipose_bop.encoding.labels import codes_to_bits
+from hipose_bop.solvers.bisection import bisect_decreasing
 from hipose_bop.solvers.hierarchical import gt_inliers_from_codes, hard_codes_from_probs
 from hipose_bop.solvers.prediction import Prediction
 from hipose_bop.solvers.result import N_BITS
@@ -139,6 +141,41 @@ class SimulationConfig:
         p = self.flip_max / (1.0 + np.exp(-(j - self.flip_mid) / self.flip_scale))
         return np.clip(p * self.error_scale, 0.0, 1.0)
 
+    @classmethod
+    def preset(cls, preset_name: str, /) -> SimulationConfig:
+        """A preset by name: clean, mild, paper_lmo, heavy, a fitted one shipped as
+        ``hipose_bop/assets/sim_<name>.json``, or a ``.json`` file written from :meth:`to_dict`
+        (e.g. the simulator fitted by ``hipose-bop solver-study --fit-predictions``)."""
+        fitted = _fitted_preset_files()
+        if preset_name.endswith(".json") or (preset_name not in SIMULATION_PRESETS and preset_name in fitted):
+            path = Path(preset_name) if preset_name.endswith(".json") else fitted[preset_name]
+            if not path.is_file():
+                raise ValueError(f"{path}: simulation config file not found")
+            try:
+                data = json.loads(path.read_text())
+                return cls.from_dict(data.get("config", data))
+            except (json.JSONDecodeError, TypeError, AttributeError, ValueError) as error:
+                raise ValueError(f"{path}: not a simulation config ({error})") from None
+        if preset_name not in SIMULATION_PRESETS:
+            raise ValueError(f"unknown simulation preset {preset_name!r}; expected one of {cls.preset_names()} "
+                             "or a .json file")
+        return SIMULATION_PRESETS[preset_name]
+
+    @staticmethod
+    def preset_names() -> list[str]:
+        """The parametric presets, then the fitted ones shipped in ``hipose_bop/assets`` (each sorted)."""
+        return sorted(SIMULATION_PRESETS) + sorted(_fitted_preset_files())
+
+    def to_dict(self) -> dict[str, object]:
+        """Dict of the fields, ready for ``json.dump`` (which writes the tuples as lists)."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object], source: str = "simulation config") -> SimulationConfig:
+        """Inverse of :meth:`to_dict` through :func:`hipose_bop.config_loading.load_dataclass`: an
+        unknown key or a wrongly typed value raises a one-line ValueError naming it."""
+        return load_dataclass(cls, data, source=source)
+
 
 def _check_measured_fields(config: SimulationConfig) -> None:
     """Shapes and ranges of the measured error model's fields (one-line ValueErrors)."""
@@ -180,15 +217,11 @@ def _check_measured_fields(config: SimulationConfig) -> None:
         raise ValueError(f"SimulationConfig.instance_mask_recall_ab must be two positive Beta parameters; got {ab}")
 
 
-def config_to_dict(config: SimulationConfig) -> dict[str, object]:
-    """Dict of a config's fields, ready for ``json.dump`` (which writes the tuples as lists)."""
-    return asdict(config)
-
-
-def config_from_dict(data: dict[str, object]) -> SimulationConfig:
-    """Inverse of ``config_to_dict`` through :func:`hipose_bop.config_loading.load_dataclass`: an
-    unknown key or a wrongly typed value raises a one-line ValueError naming it."""
-    return load_dataclass(SimulationConfig, data, source="simulation config")
+# Deprecated spellings (one release): SimulationConfig.to_dict / from_dict / preset.
+config_to_dict = deprecated_alias(SimulationConfig.to_dict, "hipose_bop.solvers.simulate.config_to_dict",
+                                  "SimulationConfig.to_dict")
+config_from_dict = deprecated_alias(SimulationConfig.from_dict, "hipose_bop.solvers.simulate.config_from_dict",
+                                    "SimulationConfig.from_dict")
 
 
 # ``paper_lmo``: error_scale found by calibrate_error_scale on the real LM-O can frame (seeds 0-7,
@@ -219,24 +252,8 @@ def _fitted_preset_files() -> dict[str, Path]:
     return {f.stem[4:]: f for f in sorted(assets.glob("sim_*.json"))}
 
 
-def get_preset(name: str) -> SimulationConfig:
-    """A preset by name: clean, mild, paper_lmo, heavy, a fitted one shipped as
-    ``hipose_bop/assets/sim_<name>.json``, or a ``.json`` file written from ``config_to_dict``
-    (e.g. the simulator fitted by ``hipose-bop solver-study --fit-predictions``)."""
-    fitted = _fitted_preset_files()
-    if name.endswith(".json") or (name not in SIMULATION_PRESETS and name in fitted):
-        path = Path(name) if name.endswith(".json") else fitted[name]
-        if not path.is_file():
-            raise ValueError(f"{path}: simulation config file not found")
-        try:
-            data = json.loads(path.read_text())
-            return config_from_dict(data.get("config", data))
-        except (json.JSONDecodeError, TypeError, AttributeError, ValueError) as error:
-            raise ValueError(f"{path}: not a simulation config ({error})") from None
-    if name not in SIMULATION_PRESETS:
-        known = sorted(SIMULATION_PRESETS) + sorted(fitted)
-        raise ValueError(f"unknown simulation preset {name!r}; expected one of {known} or a .json file")
-    return SIMULATION_PRESETS[name]
+get_preset = deprecated_alias(SimulationConfig.preset, "hipose_bop.solvers.simulate.get_preset",
+                              "SimulationConfig.preset")  # deprecated spelling, one release
 
 
 def preset_provenance(name: str) -> str:
@@ -324,75 +341,19 @@ def simulate_prediction(
         R_gt, t_gt_mm: GT pose (3, 3), (3,) mm.
         obj: the object's encoding (``simulation_object_from_arrays``).
         config: error model; seed: the only source of randomness.
+
+    The steps below are the module docstring's 1-6, each drawing from ``rng`` in this order (the
+    order is part of the seeded output).
     """
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    pts = np.asarray(points_mm, dtype=np.float64)
-    on_obj = np.asarray(is_object, dtype=bool)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ValueError(f"simulate_prediction: points_mm must be (N, 3); got {pts.shape}")
-    if on_obj.shape != (pts.shape[0],):
-        raise ValueError(f"simulate_prediction: is_object must be ({pts.shape[0]},); got {on_obj.shape}")
-    R = np.asarray(R_gt, dtype=np.float64).reshape(3, 3)
-    t = np.asarray(t_gt_mm, dtype=np.float64).reshape(3)
-
-    kept = np.flatnonzero(rng.random(pts.shape[0]) >= config.dropout_rate)
-    if kept.size > config.n_points:
-        kept = np.sort(rng.choice(kept, config.n_points, replace=False))
-    pts, on_obj = pts[kept], on_obj[kept]
-    n = pts.shape[0]
-    if n == 0:
-        raise ValueError("simulate_prediction: no observed point left after dropout")
-
-    gt_codes = np.full(n, -1, dtype=np.int64)
+    pts, on_obj, R, t = _simulation_inputs(points_mm, is_object, R_gt, t_gt_mm)
+    pts, on_obj = _observed_subset(rng, config, pts, on_obj)
     model_pts = (pts[on_obj] - t) @ R  # inverse transform: R^T (x - t)
-    _, nearest = obj.tree.query(model_pts)
-    gt_codes[on_obj] = obj.vertex_codes[nearest]
-    scale = config.error_scale
-    patch_codes = gt_codes.copy()
-    patch_hit = np.zeros(n, dtype=bool)
-    if config.patch_error_rate > 0 and model_pts.shape[0] > 0:
-        cells = np.floor(model_pts / config.patch_size_mm).astype(np.int64)
-        _, cell_id = np.unique(cells, axis=0, return_inverse=True)
-        cell_id = cell_id.reshape(-1)
-        n_cells = int(cell_id.max()) + 1
-        bad_cell = rng.random(n_cells) < min(config.patch_error_rate * scale, 1.0)
-        direction = rng.normal(size=(n_cells, 3))
-        shift = config.patch_shift_mm * direction / np.linalg.norm(direction, axis=1, keepdims=True)
-        moved = model_pts + np.where(bad_cell[cell_id, None], shift[cell_id], 0.0)
-        _, nearest_moved = obj.tree.query(moved)
-        patch_codes[on_obj] = obj.vertex_codes[nearest_moved]
-        patch_hit[np.flatnonzero(on_obj)[bad_cell[cell_id]]] = True
-
-    ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
-    noisy = pts + ray * rng.normal(0.0, config.depth_noise_mm, size=(n, 1)) if config.depth_noise_mm > 0 else pts
-
-    if config.mask_fn_by_boundary is None:
-        fg_pred = np.where(
-            on_obj, rng.random(n) >= config.mask_fn_rate, rng.random(n) < min(config.mask_fp_rate * scale, 1.0)
-        )
-    else:
-        fg_pred = _boundary_mask(rng, config, pts, on_obj)
-    u = rng.beta(config.mask_conf_ab[0], config.mask_conf_ab[1], size=n)
-    mask_prob = np.where(fg_pred, 0.5 + 0.5 * u, 0.5 - 0.5 * u)
-    mask_prob = np.clip(mask_prob, 1e-6, 1.0 - 1e-6)
-
-    random_codes = obj.vertex_codes[rng.integers(0, obj.vertices_mm.shape[0], size=n)]
-    gross = on_obj & (rng.random(n) < min(config.gross_outlier_rate * scale, 1.0))
-    outlier = gross | (~on_obj)
-    base_codes = np.where(outlier, random_codes, patch_codes)
-    bits = codes_to_bits(base_codes).astype(bool)  # vertex codes: never the background -1
-    if config.bit_hazard is None:
-        flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
-    else:
-        flips = _hazard_flips(rng, config, (pts - t) @ R, bits) & ~outlier[:, None]
-    pred_bits = bits ^ flips
-    if config.conf_bin_edges is None:
-        conf_flipped = _confidence(rng, config.flipped_conf_ab, (n, N_BITS))
-        conf_correct = _confidence(rng, config.correct_conf_ab, (n, N_BITS))
-        conf = np.where(flips, conf_flipped, conf_correct)
-    else:
-        conf = _histogram_confidence(rng, config, flips)
-    code_prob = np.where(pred_bits, conf, 1.0 - conf)
+    gt_codes = _gt_codes(obj, model_pts, on_obj)
+    patch_codes, patch_hit = _patch_codes(rng, config, obj, model_pts, on_obj, gt_codes)
+    noisy = _depth_noise(rng, config, pts)
+    mask_prob = _mask_probabilities(rng, config, pts, on_obj)
+    code_prob, outlier = _code_probabilities(rng, config, obj, (pts - t) @ R, on_obj, patch_codes)
     prediction = Prediction(
         xyz_m=(noisy / 1000.0).astype(np.float32),
         mask_prob=mask_prob.astype(np.float32),
@@ -404,6 +365,109 @@ def simulate_prediction(
         t_gt_mm=t.copy(),
     )
     return SimulatedPrediction(prediction, gt_codes, on_obj, outlier | patch_hit)
+
+
+def _simulation_inputs(
+    points_mm: ArrayLike, is_object: ArrayLike, R_gt: ArrayLike, t_gt_mm: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+    """The inputs of ``simulate_prediction`` as float64 points (N, 3), bool mask (N,), R (3, 3), t (3,)."""
+    pts = np.asarray(points_mm, dtype=np.float64)
+    on_obj = np.asarray(is_object, dtype=bool)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise ValueError(f"simulate_prediction: points_mm must be (N, 3); got {pts.shape}")
+    if on_obj.shape != (pts.shape[0],):
+        raise ValueError(f"simulate_prediction: is_object must be ({pts.shape[0]},); got {on_obj.shape}")
+    R = np.asarray(R_gt, dtype=np.float64).reshape(3, 3)
+    t = np.asarray(t_gt_mm, dtype=np.float64).reshape(3)
+    return pts, on_obj, R, t
+
+
+def _observed_subset(rng: np.random.Generator, config: SimulationConfig, pts: NDArray[np.float64],
+                     on_obj: NDArray[np.bool_]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Step 1: depth dropout, then at most ``n_points`` points without replacement (input order kept)."""
+    kept = np.flatnonzero(rng.random(pts.shape[0]) >= config.dropout_rate)
+    if kept.size > config.n_points:
+        kept = np.sort(rng.choice(kept, config.n_points, replace=False))
+    if kept.size == 0:
+        raise ValueError("simulate_prediction: no observed point left after dropout")
+    return pts[kept], on_obj[kept]
+
+
+def _gt_codes(obj: SimulationObject, model_pts: NDArray[np.float64], on_obj: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Step 2: (N,) code of the vertex nearest to each object point (model frame), -1 on background."""
+    gt_codes = np.full(on_obj.shape[0], -1, dtype=np.int64)
+    _, nearest = obj.tree.query(model_pts)
+    gt_codes[on_obj] = obj.vertex_codes[nearest]
+    return gt_codes
+
+
+def _patch_codes(rng: np.random.Generator, config: SimulationConfig, obj: SimulationObject,
+                 model_pts: NDArray[np.float64], on_obj: NDArray[np.bool_],
+                 gt_codes: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Step 5's coherent errors: codes after shifting the bad cubes of ``patch_size_mm`` by
+    ``patch_shift_mm``, and (N,) which points such a shift hit."""
+    patch_codes = gt_codes.copy()
+    patch_hit = np.zeros(on_obj.shape[0], dtype=bool)
+    if config.patch_error_rate <= 0 or model_pts.shape[0] == 0:
+        return patch_codes, patch_hit
+    cells = np.floor(model_pts / config.patch_size_mm).astype(np.int64)
+    _, cell_id = np.unique(cells, axis=0, return_inverse=True)
+    cell_id = cell_id.reshape(-1)
+    n_cells = int(cell_id.max()) + 1
+    bad_cell = rng.random(n_cells) < min(config.patch_error_rate * config.error_scale, 1.0)
+    direction = rng.normal(size=(n_cells, 3))
+    shift = config.patch_shift_mm * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    moved = model_pts + np.where(bad_cell[cell_id, None], shift[cell_id], 0.0)
+    _, nearest_moved = obj.tree.query(moved)
+    patch_codes[on_obj] = obj.vertex_codes[nearest_moved]
+    patch_hit[np.flatnonzero(on_obj)[bad_cell[cell_id]]] = True
+    return patch_codes, patch_hit
+
+
+def _depth_noise(rng: np.random.Generator, config: SimulationConfig, pts: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Step 3: each point moved along its camera ray by N(0, ``depth_noise_mm``) (no draw at 0)."""
+    if config.depth_noise_mm <= 0:
+        return pts
+    ray = pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    return pts + ray * rng.normal(0.0, config.depth_noise_mm, size=(pts.shape[0], 1))
+
+
+def _mask_probabilities(rng: np.random.Generator, config: SimulationConfig, pts: NDArray[np.float64],
+                        on_obj: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Step 4 (or 4'): (N,) foreground probabilities, strictly inside (0, 1)."""
+    n = pts.shape[0]
+    if config.mask_fn_by_boundary is None:
+        fn_draw = rng.random(n)  # drawn before the FP draw: the seeded order
+        fg_pred = np.where(on_obj, fn_draw >= config.mask_fn_rate,
+                           rng.random(n) < min(config.mask_fp_rate * config.error_scale, 1.0))
+    else:
+        fg_pred = _boundary_mask(rng, config, pts, on_obj)
+    u = rng.beta(config.mask_conf_ab[0], config.mask_conf_ab[1], size=n)
+    mask_prob = np.where(fg_pred, 0.5 + 0.5 * u, 0.5 - 0.5 * u)
+    return np.clip(mask_prob, 1e-6, 1.0 - 1e-6)
+
+
+def _code_probabilities(rng: np.random.Generator, config: SimulationConfig, obj: SimulationObject,
+                        model_pts_all: NDArray[np.float64], on_obj: NDArray[np.bool_],
+                        patch_codes: NDArray[np.int64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Steps 5 and 6 (or 5', 6'): (N, 16) bit probabilities and (N,) outliers (gross or background).
+    model_pts_all: every point in the model frame (the measured model's smooth fields live there)."""
+    n = on_obj.shape[0]
+    random_codes = obj.vertex_codes[rng.integers(0, obj.vertices_mm.shape[0], size=n)]
+    gross = on_obj & (rng.random(n) < min(config.gross_outlier_rate * config.error_scale, 1.0))
+    outlier = gross | (~on_obj)
+    bits = codes_to_bits(np.where(outlier, random_codes, patch_codes)).astype(bool)  # vertex codes: never -1
+    if config.bit_hazard is None:
+        flips = (rng.random((n, N_BITS)) < config.flip_probability()) & ~outlier[:, None]
+    else:
+        flips = _hazard_flips(rng, config, model_pts_all, bits) & ~outlier[:, None]
+    if config.conf_bin_edges is None:
+        conf_flipped = _confidence(rng, config.flipped_conf_ab, (n, N_BITS))
+        conf_correct = _confidence(rng, config.correct_conf_ab, (n, N_BITS))
+        conf = np.where(flips, conf_flipped, conf_correct)
+    else:
+        conf = _histogram_confidence(rng, config, flips)
+    return np.where(bits ^ flips, conf, 1.0 - conf), outlier
 
 
 def first_error_cdf(bit_hazard: ArrayLike) -> NDArray[np.float64]:
@@ -538,19 +602,12 @@ def calibrate_error_scale(
             values.append(input_precision(sim.prediction, obj.code_points_mm))
         return float(np.mean(values))
 
-    lo, hi = 0.0, 4.0
-    best = precision_at(lo)
+    best = precision_at(0.0)
     if best < target_precision:
         raise ValueError(
             f"calibrate_error_scale: precision without code errors is {best:.3f} < target {target_precision}"
         )
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        if precision_at(mid) > target_precision:
-            lo = mid
-        else:
-            hi = mid
-    scale = 0.5 * (lo + hi)
+    scale = bisect_decreasing(precision_at, target_precision, 0.0, 4.0, iterations)
     return scale, precision_at(scale)
 
 

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from hipose_bop.data.io import load_json
 from hipose_bop.solvers.compare import SolverComparison, compare_solvers
 from hipose_bop.solvers.prediction import Prediction, load_predictions
-from hipose_bop.solvers.variants import SolverObject, expand_variant_names
+from hipose_bop.solvers.variants import TABLE1_IDS, SolverObject, expand_variant_names
 
 __all__ = [
     "STUDY_VARIANTS",
@@ -50,9 +50,9 @@ __all__ = [
     "simulator_gaps",
 ]
 
-# Table 1, the exact reference, ICP on top of the default, and the Fig. 4 bit sweep.
+# Table 1, the exact reference, ICP on top of the default, and the Fig. 4 bit sweep: the variants of a
+# study unless asked otherwise (``hipose-bop solver-study --variants`` defaults to them).
 STUDY_VARIANTS: tuple[str, ...] = ("table1", "hipose_reference", "hipose+icp", "bit_sweep")
-TABLE1_IDS: tuple[str, ...] = ("A0", "A1", "A2", "B0", "B1", "B2", "C0")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from hipose_bop.synth.objects import DEMO_OBJECTS
 
 __all__ = ["DemoConfig", "DepthNoiseConfig", "DEMO_PRESETS", "LMO_K"]
 
-# LM/LM-O Kinect intrinsics (docs/bop_rules.md §9 / tests/data/lmo_real_frame scene_camera.json).
+# LM/LM-O Kinect intrinsics (docs/bop_rules.md §9 / tests/fixtures/lmo_real_frame scene_camera.json).
 LMO_K: tuple[float, ...] = (572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0)
 
 

@@ -1,6 +1,6 @@
 """Embedded demo dataset generator: a small synthetic RGB-D dataset in exact BOP layout.
 
-``generate_demo_dataset(root, DemoConfig.preset("default"))`` writes ``root/demo/`` with
+``generate_demo_dataset(datasets_root, DemoConfig.preset("default"))`` writes ``datasets_root/demo/`` with
 ``models/`` and ``models_eval/`` (PLY in mm + ``models_info.json``), a PBR-like ``train_pbr`` split
 (jpg rgb) and a ``test`` split (png rgb) with 16-bit depth, ``scene_camera.json``, ``scene_gt.json``,
 ``scene_gt_info.json``, ``mask/`` and ``mask_visib/`` (computed by :mod:`hipose_bop.data.gt_info`
@@ -32,6 +32,7 @@ from hipose_bop.atomic import swap_in_folder
 from hipose_bop.data.bop import GtInstance
 from hipose_bop.data.gt_info import compute_gt_info_for_image
 from hipose_bop.data.io import atomic_write, save_jpg_atomic, save_json_atomic, save_png_atomic
+from hipose_bop.deprecation import renamed_keywords
 from hipose_bop.synth.config import DEMO_PRESETS, DemoConfig
 from hipose_bop.synth.objects import (
     DEMO_OBJECTS,
@@ -300,11 +301,13 @@ def is_generated_demo(folder: Path) -> bool:
         return False
 
 
-def generate_demo_dataset(root: str | Path, config: DemoConfig | None = None, *, progress: bool = True) -> Path:
-    """Generate the demo dataset into ``root/<config.name>/`` (BOP layout) and return that folder.
+@renamed_keywords(root="datasets_root")
+def generate_demo_dataset(datasets_root: str | Path, config: DemoConfig | None = None, *,
+                          progress: bool = True) -> Path:
+    """Generate the demo dataset into ``datasets_root/<config.name>/`` (BOP layout) and return that folder.
 
     The output is a deterministic function of ``config`` (byte-identical JSON and images for the
-    same config and seed). It is built in ``root/.<name>.partial`` and swapped in when complete, so
+    same config and seed). It is built in ``datasets_root/.<name>.partial`` and swapped in when complete, so
     an interrupted run never leaves a half-written dataset and a previous demo build (recognised by
     its ``dataset_info.json``) is replaced whole; any other existing folder is refused.
     """
@@ -315,12 +318,12 @@ def generate_demo_dataset(root: str | Path, config: DemoConfig | None = None, *,
     config = DEMO_PRESETS["default"] if config is None else config
     if not isinstance(config, DemoConfig):
         raise ValueError(f"generate_demo_dataset: config must be a DemoConfig; got {type(config).__name__}")
-    root = Path(root)
-    final = root / config.name
+    datasets_root = Path(datasets_root)
+    final = datasets_root / config.name
     if final.exists() and not is_generated_demo(final):
         raise ValueError(f"{final}: exists and is not a generated demo dataset (no dataset_info.json with "
                          f"generator '{GENERATOR_ID}'); refusing to replace it")
-    out = root / f".{config.name}.partial"
+    out = datasets_root / f".{config.name}.partial"
     if out.exists():
         shutil.rmtree(out)
     out.mkdir(parents=True)
@@ -349,4 +352,4 @@ def generate_demo_dataset(root: str | Path, config: DemoConfig | None = None, *,
             save_json_atomic(out / "test_targets_bop19.json", visib_to_targets(visib, config.min_visib_fract_target))
     finally:
         renderer.close()
-    return swap_in_folder(out, final, aside=root / f".{config.name}.old")
+    return swap_in_folder(out, final, aside=datasets_root / f".{config.name}.old")

@@ -4,17 +4,18 @@ Main entry: `build_tables(results_dir, baselines_dir, reports_dir, measured=None
 """
 
 from hipose_bop.atomic import write_text_atomic
-from hipose_bop.tables.baselines import BaselineFormatError, load_baseline, load_baselines
+from hipose_bop.tables.baselines import BaselineFormatError, default_baselines_dir, load_baseline, load_baselines
 from hipose_bop.tables.build import TABLE_ORDER, BuildResult, build_tables, markdown_to_html
+from hipose_bop.tables.cells import MISSING, Cell, Column, Provenance, Row, Table
 from hipose_bop.tables.measured import (
     MeasuredRecord,
     load_measured,
+    load_measured_file,
     measured_record_to_dict,
     measured_to_records,
     merge_measured,
     save_measured_atomic,
 )
-from hipose_bop.tables.model import MISSING, Cell, Column, Provenance, Row, Table
 from hipose_bop.tables.render import (
     mode_sentence,
     table_to_cells_csv,
@@ -22,7 +23,6 @@ from hipose_bop.tables.render import (
     table_to_latex,
     table_to_markdown,
 )
-from hipose_bop.tables.transcription import compare_with_latex
 
 __all__ = [
     "MISSING",
@@ -35,11 +35,12 @@ __all__ = [
     "Provenance",
     "Row",
     "Table",
+    "default_baselines_dir",
     "build_tables",
-    "compare_with_latex",
     "load_baseline",
     "load_baselines",
     "load_measured",
+    "load_measured_file",
     "markdown_to_html",
     "measured_record_to_dict",
     "measured_to_records",

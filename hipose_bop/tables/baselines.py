@@ -13,9 +13,17 @@ from typing import Any
 
 import yaml
 
-from hipose_bop.tables.model import Cell, Column, Provenance, Row, Table, text_to_value
+from hipose_bop.tables.cells import Cell, Column, Provenance, Row, Table, text_to_value
 
 _REQUIRED_TOP = ("id", "title", "source", "columns", "rows")
+
+
+def default_baselines_dir() -> Path:
+    """The repository's ``baselines/`` folder, found from this file (so a command works from any
+    working folder). A package installed without its repository has none beside it; it reads
+    ``./baselines`` as before."""
+    beside_package = Path(__file__).resolve().parents[2] / "baselines"
+    return beside_package if beside_package.is_dir() else Path("baselines")
 
 
 class BaselineFormatError(ValueError):

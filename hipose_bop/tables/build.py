@@ -17,6 +17,7 @@ from typing import Any
 
 from hipose_bop.atomic import write_text_atomic
 from hipose_bop.tables.baselines import load_baselines
+from hipose_bop.tables.cells import Table
 from hipose_bop.tables.measured import (
     MeasuredRecord,
     check_records_known,
@@ -24,7 +25,6 @@ from hipose_bop.tables.measured import (
     measured_to_records,
     merge_measured,
 )
-from hipose_bop.tables.model import Table
 from hipose_bop.tables.plots import initial_bit_to_png, outlier_precision_to_png
 from hipose_bop.tables.render import (
     table_to_cells_csv,
@@ -167,7 +167,8 @@ def build_tables(
     """Build every table and figure into reports_dir.
 
     Quoted cells come from baselines_dir/*.yaml; measured cells from results_dir/measured/*.json
-    plus the `measured` payload (schema in hipose_bop.tables.measured). Works with no measured
+    plus the `measured` payload (schema in hipose_bop.tables.measured, or records already parsed by
+    `load_measured_file`). Works with no measured
     results at all: every table is then in mode "quoted".
     """
     reports = Path(reports_dir)

@@ -12,6 +12,10 @@ Schema (one JSON file per run under `results/measured/*.json`, or the `measured`
                     "data": "demo dataset at datasets/demo",   # what it was measured on
                     "run": "runs.yaml#lmo_hipose"}}            # optional: the run that made it
 
+Each record is read through the config loader (``MeasuredRecordEntry``): keys, row / column / text
+strings, a finite number or null as value; an unknown key is refused (a typo would otherwise drop a
+label silently), and every error is one line naming the file, the record and the key.
+
 A measured value never replaces a quoted cell: when (row, column) already holds a quoted number the
 value goes into a sibling column "<column>@measured" labelled "<label> (measured)", placed right
 after the quoted column.
@@ -23,13 +27,14 @@ import json
 import math
 import os
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import MISSING, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from hipose_bop.atomic import write_text_atomic
+from hipose_bop.config_loading import load_dataclass
 from hipose_bop.data.io import dumps_strict
-from hipose_bop.tables.model import Cell, Column, Provenance, Row, Table, decimals_of
+from hipose_bop.tables.cells import Cell, Column, Provenance, Row, Table, decimals_of
 
 MEASURED_SUFFIX = "@measured"
 
@@ -48,49 +53,82 @@ class MeasuredRecord:
     column_label: str | None = None
 
 
+@dataclass(frozen=True)
+class MeasuredProvenanceEntry:
+    """The ``provenance`` object of a measured record as written in the JSON file."""
+
+    mode: str | None = None
+    data: str | None = None
+    run: str | None = None
+
+
+@dataclass(frozen=True)
+class MeasuredRecordEntry:
+    """One measured record as written in the JSON file (module docstring), checked by the config loader."""
+
+    table: str
+    row: str
+    column: str
+    value: float | None
+    provenance: MeasuredProvenanceEntry
+    text: str | None = None
+    row_label: str | None = None
+    column_label: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.value is not None and not math.isfinite(self.value):
+            raise ValueError(f"value: must be a finite number or null, got {self.value!r}")
+
+    def to_record(self) -> MeasuredRecord:
+        """The cell it becomes (a measured provenance; ValueError when mode or data is not valid)."""
+        prov = self.provenance
+        provenance = Provenance(kind="measured", source="hipose-bop", mode=prov.mode, data=prov.data, run=prov.run)
+        return MeasuredRecord(self.table, self.row, self.column, self.value, provenance, self.text, self.row_label,
+                              self.column_label)
+
+
+_REQUIRED_FIELDS = tuple(f.name for f in fields(MeasuredRecordEntry)
+                         if f.default is MISSING and f.default_factory is MISSING)
+
+
 def _record_from_dict(raw: Any, where: str) -> MeasuredRecord:
     if not isinstance(raw, Mapping):
         raise ValueError(f"{where}: a measured record must be a JSON object, got {type(raw).__name__}")
-    for name in ("table", "row", "column", "value", "provenance"):
+    for name in _REQUIRED_FIELDS:  # the loader fills absent fields with defaults; these have none
         if name not in raw:
             raise ValueError(f"{where}: missing field '{name}'")
-    value = raw["value"]
-    if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                              or not math.isfinite(value)):
-        raise ValueError(f"{where}: field 'value' must be a finite number or null, got {value!r}")
-    prov = raw["provenance"]
-    if not isinstance(prov, Mapping):
-        raise ValueError(f"{where}: field 'provenance' must be an object with mode and data")
+    entry = load_dataclass(MeasuredRecordEntry, raw, source=where)
     try:
-        provenance = Provenance(
-            kind="measured",
-            source="hipose-bop",
-            mode=prov.get("mode"),
-            data=prov.get("data"),
-            run=prov.get("run"),
-        )
+        return entry.to_record()
     except ValueError as error:
         raise ValueError(f"{where}: {error}") from None
-    return MeasuredRecord(
-        table=str(raw["table"]),
-        row=str(raw["row"]),
-        column=str(raw["column"]),
-        value=None if value is None else float(value),
-        provenance=provenance,
-        text=None if raw.get("text") is None else str(raw["text"]),
-        row_label=raw.get("row_label"),
-        column_label=raw.get("column_label"),
-    )
 
 
 def measured_to_records(measured: Any, source: str = "measured") -> list[MeasuredRecord]:
-    """Parse a measured payload (list of records or {"records": [...]}) into MeasuredRecords."""
+    """Parse a measured payload (list of records or {"records": [...]}) into MeasuredRecords; records
+    already parsed (e.g. by :func:`load_measured_file`) are kept as they are."""
     if measured is None:
         return []
     items = measured.get("records") if isinstance(measured, Mapping) else measured
     if not isinstance(items, list):
         raise ValueError(f"{source}: expected a list of records or {{'records': [...]}}")
-    return [_record_from_dict(raw, f"{source}: record {i}") for i, raw in enumerate(items)]
+    return [raw if isinstance(raw, MeasuredRecord) else _record_from_dict(raw, f"{source}: record {i}")
+            for i, raw in enumerate(items)]
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        raise ValueError(f"{path}: not valid JSON: {error}") from error
+
+
+def load_measured_file(path: str | os.PathLike[str]) -> list[MeasuredRecord]:
+    """The records of one measured JSON file (``hipose-bop tables --measured``); errors name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"measured file not found: {path}")
+    return measured_to_records(_read_json(path), str(path))
 
 
 def load_measured(results_dir: str | os.PathLike[str]) -> list[MeasuredRecord]:
@@ -98,11 +136,7 @@ def load_measured(results_dir: str | os.PathLike[str]) -> list[MeasuredRecord]:
     folder = Path(results_dir) / "measured"
     records: list[MeasuredRecord] = []
     for path in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        try:
-            payload = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
-            raise ValueError(f"{path}: not valid JSON: {error}") from error
-        records.extend(measured_to_records(payload, str(path)))
+        records.extend(measured_to_records(_read_json(path), str(path)))
     return records
 
 

@@ -14,7 +14,7 @@ matplotlib.use("Agg")  # headless: never needs a display
 import matplotlib.pyplot as plt  # noqa: E402
 
 from hipose_bop.atomic import atomic_write  # noqa: E402
-from hipose_bop.tables.model import Table  # noqa: E402
+from hipose_bop.tables.cells import Table  # noqa: E402
 
 
 def _series(table: Table, column_key: str) -> tuple[list[int], list[float]]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import io
 
-from hipose_bop.tables.model import Cell, Provenance, Table
+from hipose_bop.tables.cells import Cell, Provenance, Table
 
 _LATEX_ESCAPES = {
     "\\": r"\textbackslash{}",

@@ -44,7 +44,9 @@ from hipose_bop.model.loading import make_point_index_builder
 from hipose_bop.model.loss import LossTerms, hipose_loss, select_object_outputs, split_head_output
 from hipose_bop.model.network import HiPoseNet
 from hipose_bop.model.placement import DistInfo, distributed_from_env
-from hipose_bop.model.presets import get_preset
+from hipose_bop.model.presets import NetworkConfig
+from hipose_bop.model.torch_file import load_torch_file
+from hipose_bop.train import recipe
 from hipose_bop.train.checkpoint import (
     dict_to_rng_state,
     latest_checkpoint,
@@ -53,7 +55,7 @@ from hipose_bop.train.checkpoint import (
     rng_state_to_dict,
     save_checkpoint,
 )
-from hipose_bop.train.config import TrainConfig, config_to_dict, save_config
+from hipose_bop.train.config import TrainConfig, save_config
 from hipose_bop.train.dataset import (
     BopFrameSource,
     CropDataset,
@@ -79,7 +81,11 @@ TARGET_KEYS = ("mask_gt", "code_gt", "obj_index")
 TRAIN_LOG_FIELDS = ("step", "loss", "loss_mask", "loss_code", "lr", "samples_per_s")
 VAL_LOG_FIELDS = (
     "step", "loss", "loss_mask", "loss_code", "mask_acc", "bit_acc", "bit0_acc", "bits0_3_acc", "code_acc",
+    "bits0_5_acc", "bits6_9_acc", "bits10_15_acc",
 )
+# The bit groups the recipe study reports (issue #22): the coarse levels, the fine levels the
+# milestone is about, and the finest ones.
+BIT_GROUPS = {"bits0_5_acc": slice(0, 6), "bits6_9_acc": slice(6, 10), "bits10_15_acc": slice(10, 16)}
 ModelFactory = Callable[[TrainConfig, int], tuple[nn.Module, Any]]
 
 
@@ -96,15 +102,17 @@ def training_device(name: str, dist: DistInfo) -> torch.device:
 
 def build_model(config: TrainConfig, n_objects: int) -> tuple[nn.Module, Any]:
     """HiPoseNet from ``config.model`` (preset + overrides); for one network over K > 1 objects
-    the head is widened to 17*K channels (``n_code_bits = 17*K - 1``), read per object by
-    :func:`select_object_outputs`. Returns (model, NetworkConfig of the input pipeline)."""
+    with ``model.head: per_object`` the head is widened to 17*K channels (``n_code_bits = 17*K - 1``),
+    read per object by :func:`select_object_outputs`; ``model.head: shared`` keeps one 17-channel
+    head for all objects. Returns (model, NetworkConfig of the input pipeline)."""
     overrides = dict(config.model.overrides)
     if config.model.backbone_weights:
         overrides["backbone_weights"] = config.model.backbone_weights  # "timm", "none" or a file path
     overrides.setdefault("crop_size", config.dataset.crop_size)
     overrides.setdefault("n_points", config.dataset.n_points)
-    net_config = get_preset(config.model.preset, **overrides)
-    head_config = net_config.replace(n_code_bits=17 * n_objects - 1) if n_objects > 1 else net_config
+    net_config = NetworkConfig.preset(config.model.preset, **overrides)
+    widen = n_objects > 1 and config.model.head == "per_object"
+    head_config = net_config.replace(n_code_bits=17 * n_objects - 1) if widen else net_config
     return HiPoseNet(head_config, allow_download=config.model.allow_download), net_config
 
 
@@ -113,9 +121,11 @@ def _network_inputs(batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
 
 
 def batch_to_loss(
-    model: nn.Module, batch: dict[str, torch.Tensor], *, config: TrainConfig, n_objects: int
+    model: nn.Module, batch: dict[str, torch.Tensor], *, config: TrainConfig, n_objects: int,
+    bit_weights: torch.Tensor | None = None,
 ) -> tuple[LossTerms, torch.Tensor, torch.Tensor]:
-    """Forward + loss. Returns (terms, mask_logit (B, 1, N), code_logit (B, 16, N))."""
+    """Forward + loss (``bit_weights``: the recipe's per-bit weights of this step, None = the
+    config's fixed ``bit_weight_decay``). Returns (terms, mask_logit (B, 1, N), code_logit (B, 16, N))."""
     out = model(_network_inputs(batch))
     logits = out["logits"] if isinstance(out, dict) and "logits" in out else out
     if n_objects > 1 and isinstance(logits, torch.Tensor) and logits.shape[1] == 17 * n_objects:
@@ -131,6 +141,7 @@ def batch_to_loss(
         code_mask=config.loss.code_mask,  # type: ignore[arg-type]  # as kind
         bit_weight_decay=float(config.loss.bit_weight_decay),
         mask_kind=config.loss.mask_kind,
+        bit_weights=bit_weights,
     )
     return terms, mask_logit, code_logit
 
@@ -150,12 +161,13 @@ def train_step(
     config: TrainConfig,
     n_objects: int,
     device: torch.device,
+    bit_weights: torch.Tensor | None = None,
 ) -> LossTerms:
     """One optimisation step on a batch already on ``device``; returns the detached loss terms."""
     amp_dtype = _amp_dtype(device, config.optim.amp)
     optimizer.zero_grad(set_to_none=True)
     with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.float32, enabled=amp_dtype is not None):
-        terms, _, _ = batch_to_loss(model, batch, config=config, n_objects=n_objects)
+        terms, _, _ = batch_to_loss(model, batch, config=config, n_objects=n_objects, bit_weights=bit_weights)
     scaler.scale(terms.total).backward()
     if config.optim.grad_clip_norm:
         scaler.unscale_(optimizer)
@@ -213,6 +225,9 @@ def evaluate(
     # The coarse bits matter most for the hierarchical solver: report bit 0 and bits 0-3 alone.
     out["bit0_acc"] = float(per_bit_hits[0]) / n_vis if n_vis and per_bit_hits is not None else math.nan
     out["bits0_3_acc"] = float(per_bit_hits[:4].mean()) / n_vis if n_vis and per_bit_hits is not None else math.nan
+    for key, bits in BIT_GROUPS.items():
+        group = per_bit_hits[bits] if per_bit_hits is not None else None
+        out[key] = float(group.mean()) / n_vis if n_vis and group is not None and len(group) else math.nan
     return out
 
 
@@ -360,7 +375,7 @@ class Trainer:
         """What every saved network carries: configs, objects, backbone weights, selection rule."""
         net_config, weights_info = self.net_config, getattr(self.model, "backbone_weights_info", None)
         return {
-            "config": config_to_dict(self.config),
+            "config": self.config.to_dict(),
             "net_config": net_config.to_dict() if hasattr(net_config, "to_dict") else None,
             "obj_ids": [int(o) for o in self.obj_ids],
             "n_objects": self.n_objects,
@@ -368,6 +383,7 @@ class Trainer:
             "backbone_weights": (weights_info.to_dict()
                                  if weights_info is not None and hasattr(weights_info, "to_dict") else None),
             "selection": self.sched.select,
+            "head": self.config.model.head,
         }
 
     def _loader(self, dataset: CropDataset, sampler: Any, batch_size: int) -> DataLoader:
@@ -401,7 +417,16 @@ class Trainer:
         if "scaler_state_dict" in state and state["scaler_state_dict"]:
             self.scaler.load_state_dict(state["scaler_state_dict"])
         dict_to_rng_state(state["rng"])
+        self._restore_best_score()
         return int(state["step"])
+
+    def _restore_best_score(self) -> None:
+        """The best validation score of the resumed run: ``model_best.pt``'s (its header only, memory
+        mapped), read once here. The file may be from a validation after the checkpoint; the resumed
+        run repeats those validations with the same scores, so it keeps the same file as an
+        uninterrupted run (">=": a later equal score wins)."""
+        best_path = self.run_dir / "model_best.pt"
+        self.best_score = float(load_torch_file(best_path, mmap=True)["score"]) if best_path.is_file() else -math.inf
 
     def _wrap_ddp(self) -> None:
         """DistributedDataParallel around the (resumed) model; it broadcasts rank 0's weights."""
@@ -427,13 +452,25 @@ class Trainer:
 
     # --- step ---------------------------------------------------------------------------------------
 
-    def step(self, batch: dict[str, torch.Tensor]) -> LossTerms:
-        """One optimisation step on a collated batch (moved to the device here)."""
+    def step(self, batch: dict[str, torch.Tensor], steps_done: int = 0) -> LossTerms:
+        """One optimisation step on a collated batch (moved to the device here); ``steps_done``
+        (steps already taken) sets the recipe's learning rate and bit weights of this step."""
         batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
         return train_step(
             self.train_model, batch, optimizer=self.optimizer, scaler=self.scaler, config=self.config,
-            n_objects=self.n_objects, device=self.device,
+            n_objects=self.n_objects, device=self.device, bit_weights=self._apply_recipe(steps_done),
         )
+
+    def _apply_recipe(self, steps_done: int) -> torch.Tensor | None:
+        """Set this step's learning rate (a scheduled one only: the constant lr is left untouched, so
+        the shipped recipe runs exactly as before) and return its per-bit weights (None = fixed)."""
+        optim, iterations = self.config.optim, self.sched.iterations
+        if optim.lr_schedule != "constant":
+            lr = recipe.lr_at(steps_done, iterations, optim)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+        weights = recipe.bit_weights_at(steps_done, iterations, self.n_bits, self.config.loss)
+        return None if weights is None else torch.from_numpy(weights).to(self.device)
 
     def _log_train(self, step: int, terms: LossTerms, samples_per_s: float) -> None:
         row = {
@@ -477,13 +514,16 @@ class Trainer:
                 self.writer.add_scalar(f"val/{key}", value, step)
         return metrics
 
+    # The score of ``model_best.pt`` so far (-inf: none yet), kept here so that a validation does not
+    # reload the whole file to read one number; :meth:`resume` restores it.
+    best_score: float = -math.inf
+
     def _keep_if_best(self, step: int, score: float) -> None:
-        best_path = self.run_dir / "model_best.pt"
-        previous = torch.load(best_path, map_location="cpu", weights_only=True)["score"] if best_path.is_file() \
-            else -math.inf
-        if score >= previous:  # ">=" as the original: a later equal score wins
-            save_torch_atomic(best_path, {"model_state_dict": self.model.state_dict(), "step": int(step),
-                                          "score": score, "meta": {**self.meta, "selected_step": int(step)}})
+        if score >= self.best_score:  # ">=" as the original: a later equal score wins
+            save_torch_atomic(self.run_dir / "model_best.pt",
+                              {"model_state_dict": self.model.state_dict(), "step": int(step), "score": score,
+                               "meta": {**self.meta, "selected_step": int(step)}})
+            self.best_score = score
 
     # --- save -------------------------------------------------------------------------------------
 
@@ -503,11 +543,12 @@ class Trainer:
         return path
 
     def save_final(self, step: int) -> Path:
-        """``model_final.pt``: the last weights, or ``model_best.pt``'s under a ``best_*`` selection."""
+        """``model_final.pt``: the last weights, or ``model_best.pt``'s under a ``best_*`` selection
+        (when this run, or the run it resumed, kept one: a stale file of an earlier run is ignored)."""
         final = {"model_state_dict": self.model.state_dict(), "step": step, "meta": self.meta}
         best_path = self.run_dir / "model_best.pt"
-        if self.sched.select != "last" and best_path.is_file():
-            best = torch.load(best_path, map_location="cpu", weights_only=True)
+        if self.sched.select != "last" and self.best_score > -math.inf and best_path.is_file():
+            best = load_torch_file(best_path)
             final = {"model_state_dict": best["model_state_dict"], "step": int(best["step"]), "meta": best["meta"]}
         return save_torch_atomic(self.run_dir / "model_final.pt", final)
 
@@ -532,7 +573,7 @@ class Trainer:
         throughput = _Throughput()
         if step < sched.iterations:
             for batch in self._loader(self.train_set, sampler, self.local_batch):
-                terms = self.step(batch)
+                terms = self.step(batch, step)
                 step += 1
                 throughput.add(self.local_batch * dist.world_size)
                 if dist.is_main and _due(step, sched.log_every, sched.iterations):

@@ -41,7 +41,10 @@ from scipy import ndimage
 from hipose_bop.atomic import atomic_folder, remove_stale_temps
 from hipose_bop.data import BopDataset, atomic_write
 from hipose_bop.data.io import save_png_atomic
-from hipose_bop.eval.bop19 import Bop19Config, ErrorTables, compute_error_tables, mspd_scale
+from hipose_bop.deprecation import renamed_keywords
+from hipose_bop.eval.bop19 import Bop19Config, compute_error_tables
+from hipose_bop.eval.error_tables import ErrorTables
+from hipose_bop.eval.error_types import mspd_scale
 from hipose_bop.results import PoseEstimate, load_bop19_csv, parse_result_filename
 
 __all__ = [
@@ -405,9 +408,10 @@ def _gallery_folder(out_dir: str | os.PathLike[str]) -> Path:
     return out
 
 
+@renamed_keywords(dataset_root="datasets_root")
 def visualize_results(
     results_csv: str | os.PathLike[str],
-    dataset_root: str | os.PathLike[str],
+    datasets_root: str | os.PathLike[str],
     out_dir: str | os.PathLike[str],
     dataset: str | None = None,
     split: str | None = None,
@@ -432,10 +436,10 @@ def visualize_results(
     out = _gallery_folder(out_dir)
     remove_stale_temps(out.parent, glob.escape(out.name))  # stages of killed runs
     if tables is None:
-        tables = compute_error_tables(results_csv, dataset_root, dataset=dataset, split=split, n_workers=n_workers,
+        tables = compute_error_tables(results_csv, datasets_root, dataset=dataset, split=split, n_workers=n_workers,
                                       cache_dir=cache_dir, progress=progress)
     dataset, split = str(tables.meta["dataset"]), str(tables.meta["split"])
-    ds = BopDataset(dataset_root, dataset)
+    ds = BopDataset(datasets_root, dataset)
     rows = _select_images(estimate_views(tables, load_bop19_csv(results_csv), cfg), cfg)
     width, height = (int(v) for v in ds.params.im_size)
     needed = sorted({e.obj_id for r in rows for e in r.estimates})

@@ -6,7 +6,7 @@ toolkit checkout and at a separate virtual environment that has numpy < 2, the t
 pycocotools (github.com/MartinSmeyer/cocoapi) and ``bop_toolkit_lib``:
 
     PYOPENGL_PLATFORM=egl .venv/bin/python scripts/oracle/run_bop_toolkit_coco.py \
-        --bop-toolkit PATH/bop_toolkit --venv PATH/venv [--cocoapi PATH/cocoapi] --out tests/data/oracle/coco
+        --bop-toolkit PATH/bop_toolkit --venv PATH/venv [--cocoapi PATH/cocoapi] --out tests/fixtures/oracle/coco
 
 What it does:
 1. generates a small demo dataset (2 test scenes x 3 images, seeded) with ``hipose_bop.synth`` and
@@ -213,7 +213,7 @@ def main() -> int:
     parser.add_argument("--bop-toolkit", required=True, type=Path, help="BOP toolkit checkout (not modified)")
     parser.add_argument("--venv", required=True, type=Path, help="venv with numpy<2, the cocoapi fork, bop_toolkit_lib")
     parser.add_argument("--cocoapi", type=Path, default=None, help="the cocoapi fork checkout (for its commit)")
-    parser.add_argument("--out", type=Path, default=Path("tests/data/oracle/coco"))
+    parser.add_argument("--out", type=Path, default=Path("tests/fixtures/oracle/coco"))
     parser.add_argument("--seed", type=int, default=13)
     args = parser.parse_args()
 

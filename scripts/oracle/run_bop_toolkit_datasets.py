@@ -60,7 +60,6 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(REPO))
 
 from hipose_bop.dataset_registry import REGISTRY, DatasetEntry, known_dataset_names  # noqa: E402
 from hipose_bop.synth.miniature import (  # noqa: E402

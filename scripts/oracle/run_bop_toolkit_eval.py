@@ -2,7 +2,7 @@
 ``eval_bop24_pose.py``) in their own virtual environment (numpy < 2) on a small demo dataset and two
 results files, and record what they output as test fixtures.
 
-Writes (under ``--out``, default ``tests/data/oracle``):
+Writes (under ``--out``, default ``tests/fixtures/oracle``):
 - ``bop19/inputs/datasets/demo/``: the minimal dataset the evaluations read (camera.json, models_eval/,
   test/<scene>/{scene_camera,scene_gt,scene_gt_info}.json and depth/), generated with
   ``hipose-bop make-demo`` from the config below; ``test_targets_bop19.json`` is the toolkit's own
@@ -257,7 +257,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bop-toolkit", required=True, help="BOP toolkit checkout (not modified)")
     parser.add_argument("--venv", required=True, help="venv with the toolkit's deps (numpy<2, vispy, its pycocotools)")
-    parser.add_argument("--out", default=str(REPO / "tests" / "data" / "oracle"))
+    parser.add_argument("--out", default=str(REPO / "tests" / "fixtures" / "oracle"))
     parser.add_argument("--workers", type=int, default=1, help="toolkit --num_workers")
     parser.add_argument("--work-dir", default=None, help="scratch folder (default: a temporary one, removed)")
     args = parser.parse_args()

@@ -15,8 +15,8 @@ The venv needs what the scripts import: numpy < 2, scipy, scikit-image, tqdm, py
    oracles): object ids and symmetric ids from models_info.json, scenes from the test folder, image
    size from camera.json;
 2. copies the two committed demo datasets into temporary roots: the COCO oracle's
-   (``tests/data/oracle/coco/datasets``: masks, GT with visib_fract < 0.1, an emptied visible mask, two
-   images left out of the targets) and the BOP19 oracle's (``tests/data/oracle/bop19/inputs/datasets``);
+   (``tests/fixtures/oracle/coco/datasets``: masks, GT with visib_fract < 0.1, an emptied visible mask, two
+   images left out of the targets) and the BOP19 oracle's (``tests/fixtures/oracle/bop19/inputs/datasets``);
    the COCO one gets a ``test_targets_bop24.json`` made of the (scene_id, im_id) of its BOP19 targets
    (kept under ``inputs/`` of the output; the toolkit's pose script reads that file by default);
 3. runs ``calc_gt_coco.py`` (amodal and modal: the COCO script reads its files), then
@@ -47,8 +47,8 @@ from types import ModuleType
 
 REPO = Path(__file__).resolve().parents[2]
 DATASETS = {
-    "coco_demo": REPO / "tests" / "data" / "oracle" / "coco" / "datasets",
-    "bop19_demo": REPO / "tests" / "data" / "oracle" / "bop19" / "inputs" / "datasets",
+    "coco_demo": REPO / "tests" / "fixtures" / "oracle" / "coco" / "datasets",
+    "bop19_demo": REPO / "tests" / "fixtures" / "oracle" / "bop19" / "inputs" / "datasets",
 }
 POSE_SCRIPT = "create_pose_results_file_from_gt.py"
 COCO_SCRIPT = "create_coco_results_file_from_gt.py"
@@ -165,7 +165,7 @@ def main() -> int:
                   "--dataset_split", "test", "--bbox_type", bbox_type, "--datasets_path", str(coco_root)],
                  envs["coco_demo"], commands)
         # The COCO oracle fixture holds calc_gt_coco.py's files of this dataset: they must be the same.
-        expected = REPO / "tests" / "data" / "oracle" / "coco" / "expected" / "test"
+        expected = REPO / "tests" / "fixtures" / "oracle" / "coco" / "expected" / "test"
         same_coco_gt = all(
             _annotations(scene / name) == _annotations(expected / scene.name / name)
             for scene in sorted((coco_root / "demo" / "test").iterdir())
@@ -213,11 +213,12 @@ def main() -> int:
             f"- Toolkit venv: python {versions[0] if versions else '?'}, numpy "
             f"{versions[1] if len(versions) > 1 else '?'}, scipy {versions[2] if len(versions) > 2 else '?'}; "
             "paths from BOP_PATH and BOP_RESULTS_PATH (`bop_toolkit_lib/config.py`).",
-            "- Datasets: `coco_demo` = `tests/data/oracle/coco/datasets` "
+            "- Datasets: `coco_demo` = `tests/fixtures/oracle/coco/datasets` "
             "(+ `inputs/coco_demo/test_targets_bop24.json`, "
-            "the (scene_id, im_id) of its BOP19 targets), `bop19_demo` = `tests/data/oracle/bop19/inputs/datasets`.",
+            "the (scene_id, im_id) of its BOP19 targets), "
+            "`bop19_demo` = `tests/fixtures/oracle/bop19/inputs/datasets`.",
             f"- calc_gt_coco.py's scene_gt_coco[_modal].json annotations equal those of "
-            f"`tests/data/oracle/coco/expected/test/`: {'yes' if same_coco_gt else 'NO'}.",
+            f"`tests/fixtures/oracle/coco/expected/test/`: {'yes' if same_coco_gt else 'NO'}.",
             "- `--min_visib_gt` is not run: the toolkit's argparse gives it as a str (no `type`), and the "
             "script then fails on `float >= str`; only its default 0.0 is reachable from the command line.",
             "",

@@ -38,7 +38,7 @@ from hipose_bop.detections import (
     truncate_boxes_xywh,
 )
 
-DET_DIR = Path(__file__).resolve().parents[1] / "data" / "detections"
+DET_DIR = Path(__file__).resolve().parents[1] / "fixtures" / "detections"
 YOLOX = DET_DIR / "yolox_x_640_lmo_pbr_lmo_bop_test.json"
 BOP23 = DET_DIR / "bop23_default_sample_ycbv.json"
 

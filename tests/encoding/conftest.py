@@ -10,7 +10,7 @@ import pytest
 from hipose_bop.data import BopDataset
 from hipose_bop.encoding import SurfaceEncoding, mesh_to_encoding
 
-FIXTURE_ROOT = Path(__file__).resolve().parents[1] / "data" / "lmo_real_frame"
+FIXTURE_ROOT = Path(__file__).resolve().parents[1] / "fixtures" / "lmo_real_frame"
 
 
 @pytest.fixture(scope="session")

@@ -98,7 +98,7 @@ def test_real_lmo_frame_codes_match_depth(lmo_dataset, can_encoding) -> None:
         img = render_code_image(renderer, can_encoding, gt.R, gt.t_mm, cam.K)
         assert img.shape == (cam.height, cam.width) and img.dtype == np.int64
         n_px = int((img >= 0).sum())
-        assert 4000 < n_px < 4700  # the can's silhouette is 4,329 px (tests/data/ORIGIN.md)
+        assert 4000 < n_px < 4700  # the can's silhouette is 4,329 px (tests/fixtures/ORIGIN.md)
         assert np.isfinite(can_encoding.code_points_mm[img[img >= 0]]).all()  # rendered codes own faces
         dist = _code_to_depth_distance_mm(img, can_encoding, gt, cam, lmo_dataset.depth_mm("test", 2, 3))
         assert dist.size > 4000

@@ -213,28 +213,3 @@ def test_cpu_and_gl_vsd_renderers_agree(tmp_path: Path, frame_rows: list[PoseEst
         assert cpu.ar_vsd == gl.ar_vsd
     with pytest.raises(ValueError, match="vsd_renderer"):
         Bop19Config(vsd_renderer="vispy")
-
-
-def test_in_process_workers_do_not_share_state(tmp_path: Path, frame_rows: list[PoseEstimate],
-                                               lmo_frame_root: Path) -> None:
-    """Each in-process iteration has its own worker object: two interleaved iterations with different
-    setups (with and without VSD) give the rows each gives alone, and no pool-worker state is left."""
-    from hipose_bop.data import BopDataset
-    from hipose_bop.eval import bop19
-
-    ds = BopDataset(lmo_frame_root, "lmo")
-    targets = ds.targets_bop19()
-    gt = next(e for e in frame_rows if e.obj_id == 5)
-    jobs = bop19._build_jobs([gt, _perturbed(gt, 8.0, (12.0, -6.0, 25.0))], targets) * 2  # the one image twice
-    counts = {(t.scene_id, t.im_id): {t.obj_id: t.inst_count} for t in targets}
-    setups = [bop19._WorkerSetup(str(lmo_frame_root), "lmo", "test", Bop19Config(), 15.0, None, None,
-                                 compute_vsd=vsd) for vsd in (True, False)]
-    alone = [list(bop19.iter_image_errors(jobs, s, counts, 1)) for s in setups]
-    with_vsd, without_vsd = (bop19.iter_image_errors(jobs, s, counts, 1) for s in setups)
-    interleaved: list[list] = [[], []]
-    for a, b in zip(with_vsd, without_vsd):
-        interleaved[0].append(a)
-        interleaved[1].append(b)
-    assert repr(interleaved) == repr(alone)  # repr: NaN != NaN, but its repr is the same
-    assert np.isfinite(alone[0][0][0][0]["vsd_0"]) and np.isnan(alone[1][0][0][0]["vsd_0"])
-    assert bop19._POOL_WORKER is None

@@ -14,7 +14,7 @@ import pytest
 
 from hipose_bop.cli import main
 from hipose_bop.data.io import BopFormatError
-from hipose_bop.eval import bop19, evaluate_bop19
+from hipose_bop.eval import Bop19Config, evaluate_bop19
 from hipose_bop.eval.bop24 import (
     Bop24Config,
     _average_time,
@@ -24,10 +24,11 @@ from hipose_bop.eval.bop24 import (
     evaluate_bop24,
     score_detection_tables,
 )
+from hipose_bop.eval.error_tables import ErrorTables, error_columns
 from hipose_bop.eval.matching import match_poses
 from hipose_bop.results import PoseEstimate, load_bop19_csv, save_bop19_csv_atomic
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle" / "bop19" / "inputs"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle" / "bop19" / "inputs"
 
 
 def _toolkit_calc_ap(rec: np.ndarray, pre: np.ndarray) -> float:
@@ -68,14 +69,14 @@ def test_greedy_assign_equals_match_poses_per_threshold() -> None:
             assert assign[k].tolist() == match_poses(scores, errors, th).tolist()
 
 
-def _tables(rows: list[tuple], gts: list[tuple], diam: float = 100.0) -> bop19.ErrorTables:
-    cols = bop19._error_columns(10)
+def _tables(rows: list[tuple], gts: list[tuple], diam: float = 100.0) -> ErrorTables:
+    cols = error_columns(Bop19Config().vsd_taus)
     err = pd.DataFrame([{**dict(zip(["scene_id", "im_id", "obj_id", "est_id", "gt_id", "score"], r[:6])),
                          **{f"vsd_{k}": np.nan for k in range(10)}, "mssd_mm": r[6], "mspd_px": r[7]}
                         for r in rows], columns=cols)
     g = pd.DataFrame(gts, columns=["scene_id", "im_id", "gt_id", "obj_id", "visib_fract", "im_rank"])
     meta = {"obj_ids": [1], "diameters": {1: diam}, "im_width": 640, "average_time_per_image": -1.0}
-    return bop19.ErrorTables(err, g, meta)
+    return ErrorTables(err, g, meta)
 
 
 def test_estimates_matched_to_low_visibility_gt_are_ignored() -> None:
@@ -169,13 +170,3 @@ def test_bop24_worker_pool_gives_the_same_scores() -> None:
     assert one.bop_json() == two.bop_json()
     cols = ["scene_id", "im_id", "obj_id", "est_id", "gt_id", "mssd_mm", "mspd_px"]
     pd.testing.assert_frame_equal(one.tables.errors[cols], two.tables.errors[cols])
-
-
-def test_no_workers_spawned_for_small_submissions(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(bop19.os, "cpu_count", lambda: 8)
-    assert bop19._auto_workers(None, 40, 200, with_vsd=True) == 1  # ~1 s of work: cheaper than one spawn
-    assert bop19._auto_workers(None, 40, 200, with_vsd=False) == 1
-    assert bop19._auto_workers(None, 400, 20_000, with_vsd=True) == 8  # ~2 min of work: all cores
-    assert bop19._auto_workers(None, 3, 20_000, with_vsd=True) == 3  # at most one per image
-    assert bop19._auto_workers(2, 40, 10, with_vsd=True) == 2  # an explicit count is honoured
-    assert bop19._auto_workers(4, 1, 10, with_vsd=True) == 1

@@ -1,4 +1,4 @@
-"""BOP'22 COCO evaluation against the BOP toolkit's eval_bop22_coco.py (fixtures in tests/data/oracle/coco)."""
+"""BOP'22 COCO evaluation against the BOP toolkit's eval_bop22_coco.py (fixtures in tests/fixtures/oracle/coco)."""
 
 from __future__ import annotations
 
@@ -26,9 +26,9 @@ from hipose_bop.eval.coco import (
     write_coco_scores,
 )
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle" / "coco"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle" / "coco"
 RESULTS = ORACLE / "results" / "perturbed_demo-test.json"
-REAL_DETECTIONS = Path(__file__).resolve().parents[1] / "data" / "detections"
+REAL_DETECTIONS = Path(__file__).resolve().parents[1] / "fixtures" / "detections"
 CASES = [("bbox", "amodal", "scores_bop22_coco_bbox.json"), ("segm", "amodal", "scores_bop22_coco_segm.json"),
          ("bbox", "modal", "scores_bop22_coco_bbox_modal.json")]
 

@@ -19,7 +19,7 @@ from hipose_bop.eval.bop24 import evaluate_bop24
 from hipose_bop.eval.coco import CocoConfig, evaluate_coco
 from hipose_bop.eval.targets import enumerate_targets_bop19
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle"
 LAYOUTS = ("imagewise", "webdataset")
 TOL = 1e-6
 

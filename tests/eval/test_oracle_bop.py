@@ -1,6 +1,6 @@
 """Our BOP19 and BOP24 evaluations and target lists against the BOP toolkit's own scripts.
 
-The fixtures in tests/data/oracle/{bop19,bop24,targets}/ were written by
+The fixtures in tests/fixtures/oracle/{bop19,bop24,targets}/ were written by
 scripts/oracle/run_bop_toolkit_eval.py (see each PROVENANCE.md): the toolkit's eval_bop19_pose.py,
 eval_bop24_pose.py and enumerate_test_targets.py ran in their own venv on the committed inputs
 (bop19/inputs/: a small demo dataset and two results files). Every score is compared to 1e-6.
@@ -20,7 +20,7 @@ from hipose_bop.eval import evaluate_bop19
 from hipose_bop.eval.bop24 import evaluate_bop24
 from hipose_bop.eval.targets import enumerate_targets_bop19
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle"
 ROOT = ORACLE / "bop19" / "inputs" / "datasets"
 RESULTS = ORACLE / "bop19" / "inputs" / "results"
 NAMES = ("gt_demo-test", "gtpert_demo-test")

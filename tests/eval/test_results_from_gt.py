@@ -2,7 +2,7 @@
 
 The toolkit's own outputs are in tests/fixtures/results_from_gt/ (scripts/oracle/run_bop_toolkit_from_gt.py,
 see its PROVENANCE.md); the scores a GT file must get are the toolkit's scores of its GT file
-(tests/data/oracle/{bop19,bop24}/expected/gt_demo-test/) and COCO AP 1.
+(tests/fixtures/oracle/{bop19,bop24}/expected/gt_demo-test/) and COCO AP 1.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from hipose_bop.eval.results_from_gt import (
 from hipose_bop.results import load_bop19_csv, parse_result_filename
 
 TESTS = Path(__file__).resolve().parents[1]
-ORACLE = TESTS / "data" / "oracle"
+ORACLE = TESTS / "fixtures" / "oracle"
 BOP19_ROOT = ORACLE / "bop19" / "inputs" / "datasets"
 COCO_ROOT = ORACLE / "coco" / "datasets"
 FIXTURES = TESTS / "fixtures" / "results_from_gt"
@@ -71,7 +71,7 @@ def test_fixtures_are_small_and_have_provenance() -> None:
     assert sum(p.stat().st_size for p in FIXTURES.rglob("*") if p.is_file()) < 300_000
     text = (FIXTURES / "PROVENANCE.md").read_text()
     assert "BOP toolkit commit: `" in text and "ran unmodified" in text
-    assert "tests/data/oracle/coco/expected/test/`: yes" in text
+    assert "tests/fixtures/oracle/coco/expected/test/`: yes" in text
     assert len(POSE_RUNS) == 4 and len(COCO_RUNS) == 4
 
 

@@ -14,7 +14,7 @@ from hipose_bop.data import BopDataset
 from hipose_bop.data.io import BopFormatError
 from hipose_bop.eval.targets import enumerate_targets_bop19, enumerate_targets_bop24, load_targets_bop24
 
-DEMO = Path(__file__).resolve().parents[1] / "data" / "oracle" / "bop19" / "inputs" / "datasets" / "demo"
+DEMO = Path(__file__).resolve().parents[1] / "fixtures" / "oracle" / "bop19" / "inputs" / "datasets" / "demo"
 
 
 def test_bop24_targets_are_the_images_of_the_bop19_targets(tmp_path: Path) -> None:

@@ -15,7 +15,7 @@ from hipose_bop.metrics.batch import adi_batch
 from hipose_bop.metrics.nearest import NearestGrid
 from hipose_bop.metrics.pose_error import ADI_GRID_AFTER_CALLS
 
-CAN = Path(__file__).resolve().parents[1] / "data" / "lmo_real_frame" / "lmo" / "models_eval" / "obj_000005.ply"
+CAN = Path(__file__).resolve().parents[1] / "fixtures" / "lmo_real_frame" / "lmo" / "models_eval" / "obj_000005.ply"
 RTOL = 1e-12
 
 

@@ -16,8 +16,8 @@ import torch  # noqa: E402
 # make the small test networks 10-40x slower (measured 0.3 s vs 5-14 s per training step).
 torch.set_num_threads(1)
 
-# The original network's checkpoint key lists (docs/method.md §6.6) live in tests/data/specs.
-SPECS = Path(__file__).resolve().parents[1] / "data" / "specs"
+# The original network's checkpoint key lists (docs/method.md §6.6) live in tests/fixtures/specs.
+SPECS = Path(__file__).resolve().parents[1] / "fixtures" / "specs"
 
 
 @pytest.fixture(scope="session")

@@ -17,14 +17,14 @@ from hipose_bop.model.backbone_weights import (
     trunk_state_keys,
 )
 from hipose_bop.model.network import HiPoseNet, convnext_trunk_from_timm
-from hipose_bop.model.presets import get_preset
+from hipose_bop.model.presets import NetworkConfig
 
 
 def test_choice_names() -> None:
     assert [backbone_choice(v) for v in (None, "", "none", "None", "timm", "w.pth")] == [
         "none", "none", "none", "none", "timm", "file"]
-    assert get_preset("demo", backbone_weights="none").backbone_weights is None
-    assert get_preset("demo", backbone_weights="timm").backbone_weights == "timm"
+    assert NetworkConfig.preset("demo", backbone_weights="none").backbone_weights is None
+    assert NetworkConfig.preset("demo", backbone_weights="timm").backbone_weights == "timm"
 
 
 def test_timm_layout_file_is_loaded_and_hashed(tmp_path: Path) -> None:
@@ -100,7 +100,7 @@ def test_timm_download_needs_permission(monkeypatch: pytest.MonkeyPatch) -> None
         return real_create(name, pretrained=False, **kwargs)  # never touches the network
 
     monkeypatch.setattr(timm, "create_model", fake_create)
-    config = get_preset("demo", backbone_weights="timm")
+    config = NetworkConfig.preset("demo", backbone_weights="timm")
     with pytest.raises(ValueError, match="--allow-download"):
         HiPoseNet(config)
     assert calls == []  # refused before timm was asked for anything

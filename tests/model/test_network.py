@@ -8,17 +8,16 @@ import pytest
 import torch
 
 from hipose_bop.model import (
+    NetworkConfig,
     build_network,
     count_parameters,
-    get_preset,
-    preset_names,
     synthetic_inputs,
 )
 
 SMALL = dict(n_points=1024, crop_size=64)
 
 
-_FAST_PRESETS = [name for name in preset_names() if name != "convnext_large"]
+_FAST_PRESETS = [name for name in NetworkConfig.preset_names() if name != "convnext_large"]
 
 
 @pytest.mark.parametrize(
@@ -147,11 +146,11 @@ def test_local_backbone_weights(tmp_path: Path) -> None:
 
 def test_bad_config_is_rejected() -> None:
     with pytest.raises(ValueError, match="up_rgb_channels"):
-        get_preset("demo", up_rgb_channels=(64, 32, 16))
+        NetworkConfig.preset("demo", up_rgb_channels=(64, 32, 16))
     with pytest.raises(ValueError, match="unknown network preset"):
-        get_preset("resnet34")
+        NetworkConfig.preset("resnet34")
     with pytest.raises(ValueError, match="ConvNeXt"):
-        get_preset("demo", backbone="resnet34")
+        NetworkConfig.preset("demo", backbone="resnet34")
 
 
 def test_real_lmo_crop_through_the_input_pipeline(lmo_frame_root: Path, network_cache) -> None:

@@ -6,12 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from hipose_bop.model import NetworkConfig, get_preset, n_points_for_crop, preset_names
+from hipose_bop.model import NetworkConfig, n_points_for_crop
+from hipose_bop.model import presets as presets_module
 
 
 def test_presets_known_values() -> None:
-    assert set(preset_names()) == {"convnext_base", "convnext_large", "convnext_tiny", "convnext_small", "demo"}
-    base = get_preset("convnext_base")
+    assert set(NetworkConfig.preset_names()) == {"convnext_base", "convnext_large", "convnext_tiny", "convnext_small",
+                                                 "demo"}
+    base = NetworkConfig.preset("convnext_base")
     assert base.backbone == "convnext_base" and base.backbone_weights is None
     assert base.level_sizes == (2730, 682, 170, 42, 10)
     assert base.n_outputs == 17
@@ -20,11 +22,11 @@ def test_presets_known_values() -> None:
 
 
 def test_overrides_and_round_trip(tmp_path: Path) -> None:
-    cfg = get_preset("demo", backbone_weights=str(tmp_path / "w.pth"), n_points=1024, crop_size=128)
+    cfg = NetworkConfig.preset("demo", backbone_weights=str(tmp_path / "w.pth"), n_points=1024, crop_size=128)
     assert isinstance(cfg.backbone_weights, Path)
     again = NetworkConfig.from_dict(cfg.to_dict())
     assert again == cfg
-    assert get_preset("demo") != cfg  # presets are not mutated
+    assert NetworkConfig.preset("demo") != cfg  # presets are not mutated
 
 
 @pytest.mark.parametrize(
@@ -40,9 +42,22 @@ def test_overrides_and_round_trip(tmp_path: Path) -> None:
 )
 def test_bad_config_values(changes: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
-        get_preset("convnext_base", **changes)
+        NetworkConfig.preset("convnext_base", **changes)
 
 
 def test_from_dict_rejects_unknown_fields() -> None:
     with pytest.raises(ValueError, match="unknown key 'dropout'"):
         NetworkConfig.from_dict({"backbone": "convnext_tiny", "dropout": 0.5})
+
+
+def test_preset_keeps_the_name_field_overridable_and_refuses_unknown_names() -> None:
+    assert NetworkConfig.preset("demo", name="mine").name == "mine"  # the preset name is positional-only
+    with pytest.raises(ValueError, match="unknown network preset 'resnet34'"):
+        NetworkConfig.preset("resnet34")
+
+
+def test_old_spellings_warn_and_agree() -> None:
+    with pytest.warns(DeprecationWarning, match=r"get_preset\(\) is deprecated.*NetworkConfig\.preset\(\)"):
+        assert presets_module.get_preset("demo", n_points=1024) == NetworkConfig.preset("demo", n_points=1024)
+    with pytest.warns(DeprecationWarning, match="NetworkConfig.preset_names"):
+        assert presets_module.preset_names() == NetworkConfig.preset_names()

@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial import cKDTree
 
-from hipose_bop.model.presets import RGB_DS_STRIDES, RGB_UP_STRIDES, get_preset
+from hipose_bop.model.presets import RGB_DS_STRIDES, RGB_UP_STRIDES, NetworkConfig
 from hipose_bop.model.randla import (
     DilatedResBlock,
     build_point_indices,
@@ -19,7 +19,7 @@ from hipose_bop.model.randla import (
     xyz_map_to_grid,
 )
 
-CFG = get_preset("demo")
+CFG = NetworkConfig.preset("demo")
 
 
 def _xyz_map(side: int, seed: int, invalid_fraction: float = 0.0) -> np.ndarray:
@@ -174,8 +174,9 @@ def test_build_point_indices_batch_equals_single_and_dtype() -> None:
 def test_build_point_indices_full_size_shapes() -> None:
     xyz_map = _xyz_map(256, seed=9)
     choose = _choose(xyz_map, 2730, seed=10)
-    out = build_point_indices(torch.from_numpy(xyz_map).float(), torch.from_numpy(choose), get_preset("convnext_base"))
-    expected = point_index_shapes(get_preset("convnext_base"))
+    base = NetworkConfig.preset("convnext_base")
+    out = build_point_indices(torch.from_numpy(xyz_map).float(), torch.from_numpy(choose), base)
+    expected = point_index_shapes(base)
     assert {k: tuple(v.shape) for k, v in out.items()} == expected
     assert expected["cld_xyz3"] == (42, 3) and expected["cld_sub_idx3"] == (10, 16)
     assert expected["p2r_ds_nei_idx0"] == (4096, 1) and expected["p2r_up_nei_idx0"] == (1024, 1)

@@ -19,6 +19,7 @@ from hipose_bop.model.shipped import (
     verify_shipped_checkpoint,
 )
 from hipose_bop.pipeline.demo import SHIPPED_DEMO_NETWORK, compare_with_shipped
+from hipose_bop.train.export import is_absolute_path
 
 CARD_FIELDS = ("sha256", "bytes", "command", "config", "commit", "steps", "wall_time_s", "machine",
                "learning_curve_png", "learning_curve", "held_out_metrics", "net_config", "obj_ids")
@@ -67,3 +68,20 @@ def test_compare_with_shipped_tells_identical_from_different(tmp_path: Path) -> 
     check = compare_with_shipped(other, SHIPPED_DEMO_NETWORK)
     assert not check["identical"] and check["n_tensors_differing"] == 1
     assert check["max_abs_diff"] == pytest.approx(0.5, abs=1e-2)
+
+
+def _strings(value: object, where: str = "") -> list[tuple[str, str]]:
+    if isinstance(value, dict):
+        return [hit for k, v in value.items() for hit in _strings(v, f"{where}{k}.")]
+    if isinstance(value, list):
+        return [hit for i, v in enumerate(value) for hit in _strings(v, f"{where}{i}.")]
+    return [(where.rstrip("."), value)] if isinstance(value, str) else []
+
+
+def test_the_model_card_records_no_absolute_path() -> None:
+    """No folder of the training machine: the config's folders are the placeholders of the command."""
+    card = verify_shipped_checkpoint(SHIPPED_DEMO_NETWORK)  # the .pt is unchanged: its SHA-256 still matches
+    found = [(key, text) for key, text in _strings(card) if is_absolute_path(text)]
+    assert found == [], found
+    assert card["config"]["dataset"]["root"] == "DATASETS" and "dataset.root=DATASETS" in card["command"]
+    assert card["config"]["logging"]["out_dir"] == "RUNS"

@@ -17,7 +17,6 @@ def write_untrained_checkpoint(path: Path, obj_ids: list[int], backbone_weights:
     it serves tests of the file formats and of the run machinery."""
     from hipose_bop.data.io import atomic_write
     from hipose_bop.train import load_config
-    from hipose_bop.train.config import config_to_dict
     from hipose_bop.train.loop import build_model
 
     overrides = [f"dataset.obj_ids={obj_ids}"]
@@ -26,7 +25,7 @@ def write_untrained_checkpoint(path: Path, obj_ids: list[int], backbone_weights:
     config = load_config("demo", overrides)
     torch.manual_seed(seed)
     model, net_config = build_model(config, len(obj_ids))
-    meta = {"config": config_to_dict(config), "net_config": net_config.to_dict(), "obj_ids": obj_ids,
+    meta = {"config": config.to_dict(), "net_config": net_config.to_dict(), "obj_ids": obj_ids,
             "n_objects": len(obj_ids), "backbone_weights": model.backbone_weights_info.to_dict(),
             "selection": "last"}
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -39,7 +39,7 @@ def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     detections = load_run_detections(dataset, "test", "gt", gt_jitter_seed=0)
     det_path = root / "dets.json"
     save_detections_dict_atomic(det_path, detections)
-    summary = run(RunConfig(dataset_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
+    summary = run(RunConfig(datasets_root=datasets, dataset="demo", checkpoints=checkpoint, out_dir=root / "run",
                             detections=str(det_path), solvers=("A2", "A0"), min_score=0.5, n_workers=1,
                             progress=False))
     return {"root": root, "datasets": datasets, "summary": summary, "checkpoint": checkpoint,
@@ -138,23 +138,68 @@ def test_reproduce_tables_simulated_run_and_reuse(tiny_run: dict, tmp_path: Path
 
 
 def test_runs_file_validation(tmp_path: Path) -> None:
-    from hipose_bop.pipeline.reproduce import load_runs, run_inputs_hash
+    from hipose_bop.pipeline.reproduce import RunSpec, load_runs_file, run_inputs_hash
 
     bad = tmp_path / "runs.yaml"
     for text, message in [
-        ("runs:\n  - {id: a, kind: simulated, colour: red}\n", "unknown key"),
-        ("runs:\n  - {id: a, kind: magic}\n", "kind must be"),
-        ("runs:\n  - {id: a, kind: network}\n  - {id: a, kind: network}\n", "duplicate run id"),
+        ("runs:\n  - {id: a, kind: simulated, variants: [A2], colour: red}\n", r"run 0 \(a\): unknown key 'colour'"),
+        ("runs:\n  - {id: a, kind: magic}\n", r"run 0 \(a\): kind must be 'simulated' or 'network'; got 'magic'"),
+        ("runs:\n  - {id: a, kind: network, dataset: lmo}\n  - {id: a, kind: network, dataset: lmo}\n",
+         "run 1: duplicate run id 'a'"),
         ("nothing: here\n", "list under 'runs'"),
+        ("runs:\n  - {kind: network}\n", "run 0: every run needs 'id' and 'kind'"),
+        ("runs:\n  - {id: a, kind: network, dataset: lmo, max_instances: many}\n", r"run 0 \(a\): max_instances: "
+         "expected an integer"),
+        ("runs:\n  - {id: a, kind: simulated}\n", "a simulated run needs 'variants'"),
+        ("runs:\n  - {id: a, kind: network}\n", "a network run needs 'dataset'"),
+        ("runs:\n  - {id: a, kind: simulated, variants: [A2], depth_variants: {x: 3}}\n", "depth_variants.x"),
+        ("demo_dataset_presett: tiny\nruns: []\n", "unknown key 'demo_dataset_presett'"),
     ]:
         bad.write_text(text)
-        with pytest.raises(ValueError, match=message):
-            load_runs(bad)
+        with pytest.raises(ValueError, match=message) as info:
+            load_runs_file(bad)
+        assert str(bad) in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(FileNotFoundError):
-        load_runs(tmp_path / "missing.yaml")
+        load_runs_file(tmp_path / "missing.yaml")
     data = tmp_path / "input.bin"
     data.write_bytes(b"1")
     first = run_inputs_hash({"id": "a"}, [data])
     data.write_bytes(b"2")
     assert run_inputs_hash({"id": "a"}, [data]) != first
     assert run_inputs_hash({"id": "b"}, [data]) != run_inputs_hash({"id": "a"}, [data])
+    # A run hashes as the file declared it (the keys it set), so the typed records keep the cache keys.
+    declared = {"id": "s", "kind": "simulated", "variants": ["A0", "A2"], "tables": ["tab1_ablation"],
+                "max_instances": 3}
+    run = RunSpec(**declared)  # type: ignore[arg-type]
+    assert run.declared() == declared and run_inputs_hash(run, [data]) == run_inputs_hash(declared, [data])
+
+
+def test_runs_file_default_moved_into_the_package(tmp_path: Path, monkeypatch) -> None:
+    from hipose_bop.pipeline.reproduce import DEFAULT_RUNS_FILE, load_runs, load_runs_file
+
+    assert DEFAULT_RUNS_FILE.parent.name == "configs" and DEFAULT_RUNS_FILE.is_file()
+    spec = load_runs_file()
+    assert spec.demo_dataset_preset == "default" and "sim_table1" in {r.id for r in spec.runs}
+    monkeypatch.chdir(tmp_path)  # no benchmarks/runs.yaml here: the old default path reads the moved file
+    with pytest.warns(DeprecationWarning, match="moved to"):
+        assert load_runs_file("benchmarks/runs.yaml") == spec
+    with pytest.warns(DeprecationWarning, match="load_runs_file"):
+        old = load_runs(DEFAULT_RUNS_FILE)
+    assert [r["id"] for r in old["runs"]] == [r.id for r in spec.runs] and old["runs"][0]["kind"] == "simulated"
+
+
+def test_big_input_files_are_hashed_by_content(tmp_path: Path) -> None:
+    import os
+
+    from hipose_bop.pipeline.reproduce import run_inputs_hash
+
+    big = tmp_path / "model_final.pt"
+    with open(big, "wb") as handle:
+        handle.truncate(65 * 2**20)  # past the old 64 MiB size + mtime shortcut
+    stat = big.stat()
+    first = run_inputs_hash({"id": "a"}, [big])
+    with open(big, "r+b") as handle:
+        handle.seek(123)
+        handle.write(b"x")
+    os.utime(big, ns=(stat.st_atime_ns, stat.st_mtime_ns))  # same size, same mtime, other content
+    assert run_inputs_hash({"id": "a"}, [big]) != first

@@ -43,6 +43,7 @@ def test_run_on_the_real_frame_with_yolox(tmp_path: Path, lmo_frame_root: Path, 
                      "--checkpoints", str(ckpt.parent.parent), "--out-dir", str(out), "--solvers", "A2", "A0",
                      "--no-progress"]) == 0
     summary = json.loads((out / "run_summary.json").read_text())
+    assert summary["config"]["dataset_root"] == str(root)  # the report keeps its key (RunConfig.datasets_root)
     meta = summary["metadata"]
     assert meta["detections"]["kind"] == "source" and meta["detections"]["label"] == "yolox"
     assert meta["detections"]["sha256"] == YOLOX_SHA256 and meta["detections"]["path"] == str(yolox)

@@ -102,7 +102,7 @@ def test_torchrun_two_cpu_ranks_equal_one_process(tmp_path: Path) -> None:
                           progress=False)
     encode_dataset(BopDataset(datasets, "demo"), progress=False)
     ckpt = write_untrained_checkpoint(tmp_path / "ckpt" / "model_final.pt", [1, 5])
-    common = dict(dataset_root=datasets, dataset="demo", checkpoints=ckpt, detections="gt", gt_jitter_seed=0,
+    common = dict(datasets_root=datasets, dataset="demo", checkpoints=ckpt, detections="gt", gt_jitter_seed=0,
                   solvers=("A2", "A0"), evaluate=False, progress=False, image_set="test_all")
     import torch
 

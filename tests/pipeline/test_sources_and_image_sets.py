@@ -14,7 +14,7 @@ from hipose_bop.cli import main as cli_main
 from hipose_bop.data import BopDataset
 from hipose_bop.eval.literature import evaluate_literature, read_keyframes, resolve_image_set
 from hipose_bop.pipeline import RunConfig, load_run_detections
-from hipose_bop.pipeline.reproduce import check_real, format_check_real, load_runs, run_sources
+from hipose_bop.pipeline.reproduce import DEFAULT_RUNS_FILE, check_real, format_check_real, load_runs_file, run_sources
 from hipose_bop.pipeline.sources import (
     DETECTION_SOURCES,
     MissingDetectionsError,
@@ -48,8 +48,8 @@ def test_table_presets_and_release_file_names() -> None:
         "gdrnpp/gdrnppdet-pbr_tless-test_bed88a8e-1e0e-405b-8c62-8e7b83cf8934.json")
     with pytest.raises(ValueError, match="no real-data preset"):
         table_preset("tab3_lmo_add", "ycbv")
-    runs = load_runs(REPO / "benchmarks" / "runs.yaml")["runs"]
-    real = {r["id"]: run_sources(r) for r in runs if r["kind"] == "network" and r["dataset"] != "demo"}
+    runs = load_runs_file().runs
+    real = {r.id: run_sources(r) for r in runs if r.kind == "network" and r.dataset != "demo"}
     assert real["lmo_network"] == ("fcos", "test_all") and real["lmo_bop"] == ("bop23", "bop19")
     assert real["ycbv_network"] == ("fcos", "keyframe")
     assert all(d != "gt" for d, _ in real.values())  # GT-oracle boxes only when asked for
@@ -124,7 +124,7 @@ def test_literature_score_threshold_is_a_named_option(tmp_path: Path, lmo_frame_
 
 
 def test_check_real_lists_what_is_missing(tmp_path: Path) -> None:
-    runs = REPO / "benchmarks" / "runs.yaml"
+    runs = DEFAULT_RUNS_FILE
     checks = check_real(runs, env={})
     assert {c.run_id for c in checks} == {"lmo_network", "lmo_bop", "ycbv_network", "ycbv_bop", "tless_network"}
     assert all(not c.ready for c in checks)
@@ -136,7 +136,7 @@ def test_check_real_lists_what_is_missing(tmp_path: Path) -> None:
     (root / "lmo" / "test_targets_bop19.json").write_text("[]")
     bop23 = root / "detection_results" / DETECTION_SOURCES[("lmo", "bop23")].file_name
     bop23.parent.mkdir(parents=True)
-    shutil.copy(REPO / "tests" / "data" / "detections" / "bop23_default_sample_ycbv.json", bop23)
+    shutil.copy(REPO / "tests" / "fixtures" / "detections" / "bop23_default_sample_ycbv.json", bop23)
     import torch
 
     ckpt = tmp_path / "ckpt" / "obj_000005" / "model_final.pt"

@@ -16,7 +16,7 @@ import pytest
 from hipose_bop.cli import main
 from hipose_bop.results import load_bop19_csv, save_bop19_csv_atomic
 
-TEST_DATA = Path(__file__).resolve().parents[1] / "data"
+TEST_DATA = Path(__file__).resolve().parents[1] / "fixtures"
 
 
 @dataclass(frozen=True)

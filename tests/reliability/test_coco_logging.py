@@ -15,7 +15,7 @@ import pytest
 
 from .conftest import CliResult
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle" / "coco"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle" / "coco"
 RESULTS = ORACLE / "results" / "perturbed_demo-test.json"
 TARGET_IMAGES = {(0, 0), (0, 1), (1, 0), (1, 1)}  # test_targets_bop19.json of the oracle dataset
 

@@ -1,5 +1,5 @@
 """Derived GT does not go stale (class 2 of "no silent wrong answer"), table-driven, on the COCO oracle
-dataset (tests/data/oracle/coco): ``gt-coco`` records what each ``scene_gt_coco.json`` was derived from
+dataset (tests/fixtures/oracle/coco): ``gt-coco`` records what each ``scene_gt_coco.json`` was derived from
 (``scene_gt_coco.json.inputs``), ``evaluate-coco --gt auto`` recomputes a file whose inputs changed, and
 ``--gt file`` refuses it with the command that rewrites it; ``gt-coco`` refuses targets outside the split
 and an empty result. Files the BOP toolkit wrote (no record) are recomputed in ``auto`` and read as given,
@@ -17,7 +17,7 @@ import pytest
 
 from .conftest import CliResult, changed, snapshot
 
-ORACLE = Path(__file__).resolve().parents[1] / "data" / "oracle" / "coco"
+ORACLE = Path(__file__).resolve().parents[1] / "fixtures" / "oracle" / "coco"
 RESULTS = ORACLE / "results" / "perturbed_demo-test.json"
 SCENE0 = "demo/test/000000"
 

@@ -77,10 +77,10 @@ def test_sigterm_during_train(resume: bool, tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_sigterm_during_run_then_resume(tmp_path: Path) -> None:
     from hipose_bop.train import train
-    from hipose_bop.train.config import dict_to_config
+    from hipose_bop.train.config import TrainConfig
 
     root = _synthetic_root(tmp_path / "bop")
-    run_dir = train(dict_to_config(_config(root, tmp_path / "runs", iterations=1)))
+    run_dir = train(TrainConfig.from_dict(_config(root, tmp_path / "runs", iterations=1)))
     out = tmp_path / "run_out"
     args = ("run", "--datasets-root", root, "--dataset", "synth", "--split", "train_pbr", "--checkpoints",
             run_dir / "model_final.pt", "--out-dir", out, "--detections", "gt", "--no-progress", "--no-eval",

@@ -178,7 +178,7 @@ def test_signal_taken_by_another_thread_while_spawning_is_deferred() -> None:
     ignored (a background job of a non-interactive shell), and then no signal would be seen at all."""
     script = (
         "import signal, threading, time\n"
-        "from hipose_bop.eval.bop19 import _sigint_ignored_in_children\n"
+        "from hipose_bop.eval.workers import sigint_ignored_in_children as _sigint_ignored_in_children\n"
         # A process started with SIGINT ignored (a background job of a non-interactive shell, as in
         # CI) keeps it ignored and Python installs no handler: set the interactive default.
         "signal.signal(signal.SIGINT, signal.default_int_handler)\n"
@@ -215,7 +215,7 @@ def test_workers_start_with_sigint_blocked_even_when_the_tracker_starts_first() 
     deliverable. Checked in a fresh interpreter, where the tracker is not running yet."""
     script = (
         "import signal, multiprocessing as mp\n"
-        "from hipose_bop.eval.bop19 import _sigint_ignored_in_children\n"
+        "from hipose_bop.eval.workers import sigint_ignored_in_children as _sigint_ignored_in_children\n"
         "with _sigint_ignored_in_children():\n"
         "    mp.get_context('spawn').Process(target=print).start()  # starts the tracker if needed\n"
         "    print(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()))\n"

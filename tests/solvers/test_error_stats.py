@@ -21,9 +21,6 @@ from hipose_bop.solvers.error_stats import (
 )
 from hipose_bop.solvers.simulate import (
     SimulationConfig,
-    config_from_dict,
-    config_to_dict,
-    get_preset,
     input_precision,
     simulate_prediction,
     simulation_object_from_arrays,
@@ -135,7 +132,7 @@ def test_fit_is_reproducible_from_its_seed(scenes, sim_obj):
 
     a, b, c = fit(7), fit(7), fit(8)
     assert a == b and a != c
-    assert config_from_dict(config_to_dict(a)) == a
+    assert SimulationConfig.from_dict(a.to_dict()) == a
     base = simulated(scenes, sim_obj, known_config(), seed=0)
     x, y = simulate_like(base, {1: sim_obj}, a, seed=1), simulate_like(base, {1: sim_obj}, a, seed=1)
     assert all(np.array_equal(p.code_prob, q.code_prob) and np.array_equal(p.mask_prob, q.mask_prob)
@@ -156,13 +153,13 @@ def test_scale_to_precision_and_json_preset(tmp_path, scenes, sim_obj):
     path = tmp_path / "fitted.json"
     import json
 
-    path.write_text(json.dumps({"config": config_to_dict(scaled)}))
-    assert get_preset(str(path)) == scaled
+    path.write_text(json.dumps({"config": scaled.to_dict()}))
+    assert SimulationConfig.preset(str(path)) == scaled
     path.write_text("{}")
-    assert get_preset(str(path)) == SimulationConfig()
+    assert SimulationConfig.preset(str(path)) == SimulationConfig()
     path.write_text('{"config": {"bogus": 1}}')
     with pytest.raises(ValueError, match="fitted.json: not a simulation config"):
-        get_preset(str(path))
+        SimulationConfig.preset(str(path))
 
 
 def test_bad_measured_fields_are_refused():
@@ -182,17 +179,17 @@ def test_fitted_preset_from_assets(tmp_path, monkeypatch):
     from hipose_bop.solvers import simulate
 
     path = tmp_path / "sim_demo_network.json"
-    path.write_text(json.dumps({"config": config_to_dict(known_config(12.0))}))
+    path.write_text(json.dumps({"config": known_config(12.0).to_dict()}))
     monkeypatch.setattr(simulate, "_fitted_preset_files", lambda: {"demo_network": path})
-    assert get_preset("demo_network") == known_config(12.0)
-    assert get_preset("paper_lmo").name == "paper_lmo"  # shipped parametric presets come first
+    assert SimulationConfig.preset("demo_network") == known_config(12.0)
+    assert SimulationConfig.preset("paper_lmo").name == "paper_lmo"  # shipped parametric presets come first
     with pytest.raises(ValueError, match="demo_network"):
-        get_preset("nope")
+        SimulationConfig.preset("nope")
     # What a table says of its error model: the file's own account, else the file's name.
     assert simulate.preset_provenance("demo_network") == "error model read from sim_demo_network.json"
-    path.write_text(json.dumps({"config": config_to_dict(known_config(12.0)), "how_fitted": "fitted to X"}))
+    path.write_text(json.dumps({"config": known_config(12.0).to_dict(), "how_fitted": "fitted to X"}))
     assert simulate.preset_provenance("demo_network") == "fitted to X"
-    assert get_preset("demo_network") == known_config(12.0)
+    assert SimulationConfig.preset("demo_network") == known_config(12.0)
     assert "calibrated on the real LM-O can frame" in simulate.preset_provenance("paper_lmo")
 
 
@@ -201,7 +198,7 @@ def test_shipped_fitted_presets_load() -> None:
     from hipose_bop.solvers import simulate
 
     for name in ("demo_network", "paper_lmo_fitted"):
-        assert get_preset(name).name == name
+        assert SimulationConfig.preset(name).name == name
         assert "fitted" in simulate.preset_provenance(name) or "bisected" in simulate.preset_provenance(name)
 
 

@@ -14,7 +14,6 @@ from hipose_bop.solvers.simulate import (
     SIMULATION_PRESETS,
     SimulationConfig,
     depth_to_box_points,
-    get_preset,
     input_precision,
     points_to_object_mask,
     simulate_prediction,
@@ -44,7 +43,7 @@ def scene(encoding):
 
 def test_clean_preset_is_exact(scene, sim_obj, tables):
     points, is_object, R, t = scene
-    sim = simulate_prediction(points, is_object, R, t, sim_obj, get_preset("clean"), seed=1)
+    sim = simulate_prediction(points, is_object, R, t, sim_obj, SimulationConfig.preset("clean"), seed=1)
     p = sim.prediction
     assert p.xyz_m.dtype == np.float32 and p.code_prob.shape == (points.shape[0], 16)
     fg = p.mask_prob > 0.5
@@ -58,7 +57,7 @@ def test_clean_preset_is_exact(scene, sim_obj, tables):
 
 def test_seeded_and_reproducible(scene, sim_obj):
     points, is_object, R, t = scene
-    cfg = get_preset("heavy")
+    cfg = SimulationConfig.preset("heavy")
     a = simulate_prediction(points, is_object, R, t, sim_obj, cfg, seed=3).prediction
     b = simulate_prediction(points, is_object, R, t, sim_obj, cfg, seed=3).prediction
     c = simulate_prediction(points, is_object, R, t, sim_obj, cfg, seed=4).prediction
@@ -90,15 +89,29 @@ def test_depth_noise_and_dropout(scene, sim_obj):
     assert abs(p.xyz_m.shape[0] / points.shape[0] - 0.5) < 0.05
 
 
+def test_old_spellings_warn_and_agree():
+    from hipose_bop.solvers import simulate
+
+    assert SimulationConfig.preset_names()[:4] == sorted(SIMULATION_PRESETS)
+    assert {"demo_network", "paper_lmo_fitted"} <= set(SimulationConfig.preset_names())  # shipped fitted files
+    with pytest.warns(DeprecationWarning, match=r"simulate\.get_preset\(\) is deprecated.*SimulationConfig\.preset"):
+        assert simulate.get_preset("heavy") == SimulationConfig.preset("heavy")
+    heavy = SimulationConfig.preset("heavy")
+    with pytest.warns(DeprecationWarning, match="SimulationConfig.to_dict"):
+        assert simulate.config_to_dict(heavy) == heavy.to_dict()
+    with pytest.warns(DeprecationWarning, match="SimulationConfig.from_dict"):
+        assert simulate.config_from_dict(heavy.to_dict()) == heavy
+
+
 def test_presets_and_bad_input(scene, sim_obj):
     assert set(SIMULATION_PRESETS) >= {"clean", "mild", "paper_lmo", "heavy"}
     with pytest.raises(ValueError, match="unknown simulation preset"):
-        get_preset("nope")
+        SimulationConfig.preset("nope")
     with pytest.raises(ValueError, match="flip_max"):
         SimulationConfig(flip_max=1.5)
     points, is_object, R, t = scene
     with pytest.raises(ValueError, match="is_object"):
-        simulate_prediction(points, is_object[:-1], R, t, sim_obj, get_preset("clean"), seed=0)
+        simulate_prediction(points, is_object[:-1], R, t, sim_obj, SimulationConfig.preset("clean"), seed=0)
     with pytest.raises(ValueError, match="vertex_codes"):
         simulation_object_from_arrays(np.zeros((5, 3)), np.zeros(4), np.zeros((65536, 3)))
 
@@ -119,10 +132,10 @@ def test_paper_lmo_calibration_on_real_frame(lmo_frame_root, can_encoding):
     assert 0.7 < on_object.mean() < 0.95
     precisions = []
     for seed in range(8):
-        sim = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, get_preset("paper_lmo"), seed)
+        sim = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, SimulationConfig.preset("paper_lmo"), seed)
         precisions.append(input_precision(sim.prediction, obj.code_points_mm))
     assert np.mean(precisions) == pytest.approx(0.661, abs=0.015)
-    no_errors = replace(get_preset("paper_lmo"), error_scale=0.0)
+    no_errors = replace(SimulationConfig.preset("paper_lmo"), error_scale=0.0)
     clean = simulate_prediction(points, on_object, gt.R, gt.t_mm, obj, no_errors, 0)
     assert input_precision(clean.prediction, obj.code_points_mm) > 0.9  # the real depth alone is good
 
@@ -131,7 +144,7 @@ def test_pruning_beats_plain_kabsch_on_simulated_outliers(scene, sim_obj, tables
     points, is_object, R, t = scene
     errors = {"hipose": [], "A0": []}
     for seed in range(4):
-        p = simulate_prediction(points, is_object, R, t, sim_obj, get_preset("heavy"), seed).prediction
+        p = simulate_prediction(points, is_object, R, t, sim_obj, SimulationConfig.preset("heavy"), seed).prediction
         for name in errors:
             result = solve(name, p, SolverObject(1, tables))
             assert result.success

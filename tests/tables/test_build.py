@@ -105,3 +105,21 @@ def test_cli_tables(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     assert "tab3_lmo_add" in out and "mode: quoted" in out and (tmp_path / "rep" / "index.html").is_file()
     assert cli_main(["tables", "--baselines", str(tmp_path / "none"), "--reports", str(tmp_path / "r2")]) == 2
+
+
+def test_baselines_are_found_from_the_package(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    from hipose_bop.tables import default_baselines_dir
+
+    assert default_baselines_dir() == BASELINES
+    monkeypatch.chdir(tmp_path)  # no baselines/ here: the default does not depend on the working folder
+    assert cli_main(["tables", "--results", str(tmp_path / "results"), "--reports", str(tmp_path / "rep")]) == 0
+    assert "tab1_ablation" in capsys.readouterr().out
+
+
+def test_cli_measured_file_errors_name_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "extra.json"
+    bad.write_text(json.dumps([{"table": "tab1_ablation", "row": "A0", "column": "add_s", "value": 1.0,
+                                "provenance": DEMO, "colour": "red"}]))
+    assert cli_main(["tables", "--reports", str(tmp_path / "rep"), "--measured", str(bad)]) == 2
+    assert f"{bad}: record 0: unknown key 'colour'" in capsys.readouterr().err

@@ -3,8 +3,7 @@
 from __future__ import annotations
 
 import pytest
-
-from hipose_bop.tables.paper_latex import (
+from tables_paper_latex import (
     clean_cell,
     float_environment,
     pgfplots_series,

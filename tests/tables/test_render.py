@@ -9,6 +9,7 @@ import re
 from pathlib import Path
 
 import pytest
+from tables_paper_latex import clean_cell, tabular_rows
 
 from hipose_bop.tables import (
     TABLE_ORDER,
@@ -24,8 +25,7 @@ from hipose_bop.tables import (
     table_to_markdown,
 )
 from hipose_bop.tables.baselines import BaselineFormatError, baseline_dict_to_table
-from hipose_bop.tables.model import MISSING, decimals_of, text_to_value
-from hipose_bop.tables.paper_latex import clean_cell, tabular_rows
+from hipose_bop.tables.cells import MISSING, decimals_of, text_to_value
 from hipose_bop.tables.render import CELLS_CSV_HEADER, latex_escape
 
 BASELINES = Path(__file__).resolve().parents[2] / "baselines"
@@ -202,7 +202,10 @@ def test_measured_bad_input(quoted: dict) -> None:
     good = {"table": "tab1_ablation", "row": "A0", "column": "add_s", "value": 1.0, "provenance": DEMO}
     for broken, needle in (
         ({k: v for k, v in good.items() if k != "provenance"}, "record 0: missing field 'provenance'"),
-        ({**good, "value": "high"}, "record 0: field 'value'"),
+        ({**good, "value": "high"}, "record 0: value: expected a number, got 'high'"),
+        ({**good, "value": float("nan")}, "record 0: value: must be a finite number or null"),
+        ({**good, "colour": "red"}, "m.json: record 0: unknown key 'colour'"),
+        ({**good, "provenance": "demo"}, "record 0: provenance: expected a mapping"),
         ({**good, "provenance": {"mode": "guess", "data": "d"}}, "record 0: measured provenance needs mode"),
         ({**good, "provenance": {"mode": "demo"}}, "record 0: measured provenance needs `data`"),
     ):

@@ -7,8 +7,9 @@ import re
 from pathlib import Path
 
 import pytest
+from tables_transcription import compare_with_latex
 
-from hipose_bop.tables import TABLE_ORDER, compare_with_latex, load_baselines
+from hipose_bop.tables import TABLE_ORDER, load_baselines
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 PAPER_TEX = REPO_ROOT.parent / "shared" / "paper" / "hipose_cvpr2024.tex"

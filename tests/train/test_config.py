@@ -6,19 +6,17 @@ from pathlib import Path
 
 import pytest
 
+from hipose_bop.train import config as config_module
 from hipose_bop.train.config import (
     TrainConfig,
     apply_overrides,
-    config_to_dict,
-    dict_to_config,
     load_config,
-    preset_names,
     save_config,
 )
 
 
 def test_presets_load_with_paper_values() -> None:
-    names = preset_names()
+    names = TrainConfig.preset_names()
     assert {"lmo", "ycbv", "tless", "lmo_all", "demo"} <= set(names)
     for name in ("lmo", "ycbv", "tless"):
         cfg = load_config(name)
@@ -32,6 +30,30 @@ def test_presets_load_with_paper_values() -> None:
     assert load_config("demo").model.preset == "demo"
 
 
+def test_train_presets_are_only_training_configs() -> None:
+    """hipose_bop/configs also holds the runs file and the demo dataset configs: they are no train presets."""
+    names = TrainConfig.preset_names()
+    assert {"demo", "demo_network", "lmo"} <= set(names)
+    assert "runs" not in names and "demo_dataset_study" not in names
+    for name in ("runs", "demo_dataset_study"):
+        with pytest.raises(ValueError, match=f"unknown config '{name}': not a file and not a preset") as info:
+            TrainConfig.preset(name)
+        assert "'runs'" not in str(info.value).split("preset", 1)[1]  # not offered in the list either
+    assert TrainConfig.preset("demo", ["schedule.iterations=3"]) == load_config("demo", ["schedule.iterations=3"])
+
+
+def test_old_spellings_warn_and_agree() -> None:
+    cfg = load_config("demo")
+    with pytest.warns(DeprecationWarning, match=r"config_to_dict\(\) is deprecated.*TrainConfig\.to_dict\(\)"):
+        assert config_module.config_to_dict(cfg) == cfg.to_dict()
+    with pytest.warns(DeprecationWarning, match="TrainConfig.from_dict"):
+        assert config_module.dict_to_config(cfg.to_dict()) == cfg
+    with pytest.warns(DeprecationWarning, match="TrainConfig.preset_names"):
+        assert config_module.preset_names() == TrainConfig.preset_names()
+    with pytest.raises(ValueError, match=r"^<dict>: unknown key 'optimiser'"):  # the same source as before
+        TrainConfig.from_dict({"optimiser": {}})
+
+
 def test_unknown_key_is_named(tmp_path: Path) -> None:
     path = tmp_path / "bad.yaml"
     path.write_text("dataset:\n  nmae: lmo\n")
@@ -39,21 +61,21 @@ def test_unknown_key_is_named(tmp_path: Path) -> None:
         load_config(path)
     assert str(path) in str(info.value)
     with pytest.raises(ValueError, match="unknown key 'optimiser'"):
-        dict_to_config({"optimiser": {}})
+        TrainConfig.from_dict({"optimiser": {}})
 
 
 def test_wrong_types_and_values() -> None:
     with pytest.raises(ValueError, match=r"schedule\.batch_size: expected an integer"):
-        dict_to_config({"schedule": {"batch_size": "32"}})
+        TrainConfig.from_dict({"schedule": {"batch_size": "32"}})
     # PyYAML reads 1e-4 (no dot) as a string: the error must say so, not train with a string.
     with pytest.raises(ValueError, match=r"optim\.lr: expected a number"):
-        dict_to_config({"optim": {"lr": "1e-4"}})
+        TrainConfig.from_dict({"optim": {"lr": "1e-4"}})
     with pytest.raises(ValueError, match=r"loss\.kind"):
-        dict_to_config({"loss": {"kind": "mse"}})
+        TrainConfig.from_dict({"loss": {"kind": "mse"}})
     with pytest.raises(ValueError, match=r"dataset\.obj_ids\[1\]"):
-        dict_to_config({"dataset": {"obj_ids": [1, "x"]}})
+        TrainConfig.from_dict({"dataset": {"obj_ids": [1, "x"]}})
     with pytest.raises(ValueError, match="dataset: expected a mapping"):
-        dict_to_config({"dataset": 3})
+        TrainConfig.from_dict({"dataset": 3})
 
 
 def test_overrides_and_roundtrip(tmp_path: Path) -> None:
@@ -65,7 +87,7 @@ def test_overrides_and_roundtrip(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"unknown key 'schedule\.iters'"):
         load_config("lmo", ["schedule.iters=3"])
     path = save_config(cfg, tmp_path / "cfg.yaml")
-    assert config_to_dict(load_config(path)) == config_to_dict(cfg)
+    assert load_config(path).to_dict() == cfg.to_dict()
     with pytest.raises(ValueError, match="unknown config"):
         load_config("no_such_preset")
 

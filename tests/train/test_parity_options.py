@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import csv
 import shutil
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 import torch
 
 from hipose_bop.train import load_config, train
-from hipose_bop.train.config import SELECTIONS, dict_to_config
+from hipose_bop.train.config import SELECTIONS, TrainConfig
 
 
 def test_paper_presets_name_their_parity_choices() -> None:
@@ -31,7 +32,7 @@ def test_paper_presets_name_their_parity_choices() -> None:
 
 
 def _config(root: Path, out_dir: Path, select: str) -> object:
-    return dict_to_config({
+    return TrainConfig.from_dict({
         "name": "synth_select", "device": "cpu",
         "dataset": {"root": str(root), "name": "synth", "obj_ids": [1], "crop_size": 64, "n_points": 512,
                     "num_workers": 0, "val_fraction": 0.2, "val_max_samples": 2},
@@ -54,8 +55,9 @@ def test_best_val_selection_and_recorded_meta(synth_root: Path, tmp_path: Path) 
         if (run_dir / "checkpoints" / f"step_{best['step']:08d}.pt").is_file() else best
     for key, value in final["model_state_dict"].items():
         assert torch.equal(value, chosen["model_state_dict"][key]), key
-    scores = [float(r.split(",")[-1]) for r in (run_dir / "val.csv").read_text().strip().splitlines()[1:]]
-    assert best["score"] == pytest.approx(max(scores))  # code_acc, the last column
+    with (run_dir / "val.csv").open(newline="") as handle:
+        scores = [float(row["code_acc"]) for row in csv.DictReader(handle)]
+    assert best["score"] == pytest.approx(max(scores))
 
 
 @pytest.mark.slow

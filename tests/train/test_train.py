@@ -13,7 +13,7 @@ import torch
 from hipose_bop.model.loading import load_trained_network, make_point_index_builder
 from hipose_bop.model.placement import distributed_from_env
 from hipose_bop.train.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint
-from hipose_bop.train.config import TrainConfig, dict_to_config
+from hipose_bop.train.config import TrainConfig
 from hipose_bop.train.dataset import (
     BopFrameSource,
     CropDataset,
@@ -35,7 +35,7 @@ def small_config(root: Path, out_dir: Path, **schedule: int) -> TrainConfig:
         "log_every": 1,
     }
     sched.update(schedule)
-    return dict_to_config(
+    return TrainConfig.from_dict(
         {
             "name": "synth_test",
             "device": "cpu",
