@@ -36,6 +36,7 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 from hipose_bop.data.io import dumps_strict  # noqa: E402
+from hipose_bop.file_io import portable_path  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SHIPPED = REPO / "hipose_bop" / "assets" / "demo_network.pt"
@@ -117,8 +118,8 @@ def main() -> int:
 
     ar = measured.ar
     report = {
-        "checkpoint": str(checkpoint), "checkpoint_sha256": card.get("sha256") if card else None,
-        "dataset": str(dataset.path), "test_split": test_split, "quick": args.quick, "seed": args.seed,
+        "checkpoint": portable_path(checkpoint, REPO), "checkpoint_sha256": card.get("sha256") if card else None,
+        "dataset": portable_path(dataset.path, REPO), "test_split": test_split, "quick": args.quick, "seed": args.seed,
         "boxes": "GT-oracle boxes with 10 % seeded jitter (as make demo)",
         "machine": f"{platform.node()} ({platform.processor() or platform.machine()}), device {args.device}; "
                    "timings under shared load",

@@ -35,6 +35,7 @@ from hipose_bop.atomic import atomic_write  # noqa: E402
 from hipose_bop.data import BopDataset  # noqa: E402
 from hipose_bop.data.bop import load_mesh_geometry  # noqa: E402
 from hipose_bop.data.io import dumps_strict  # noqa: E402
+from hipose_bop.file_io import portable_path  # noqa: E402
 from hipose_bop.metrics import pose_error  # noqa: E402
 from hipose_bop.model.shipped import load_shipped_checkpoint  # noqa: E402
 from hipose_bop.pipeline.demo import DEMO_SOLVERS, SHIPPED_DEMO_NETWORK  # noqa: E402
@@ -116,7 +117,7 @@ def main() -> int:
     report = {
         "what": "shipped demo network (synthetic training only) on the real LM-O frame, scene 2 image 3, the can "
                 "(obj 5 = demo object 1), real YOLOX box of the HiPose release",
-        "checkpoint": str(args.checkpoint), "checkpoint_sha256": card["sha256"], "steps": card["steps"],
+        "checkpoint": portable_path(args.checkpoint, REPO), "checkpoint_sha256": card["sha256"], "steps": card["steps"],
         "can_diameter_mm": diameter, "seed": args.seed, "solvers": rows,
         "wall_s": round(time.perf_counter() - start, 1), "environment": environment(),
     }

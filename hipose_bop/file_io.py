@@ -38,6 +38,7 @@ __all__ = [
     "load_json",
     "load_image",
     "file_sha256",
+    "portable_path",
     "hash_file_into",
 ]
 
@@ -191,3 +192,13 @@ def hash_file_into(digest: Any, path: PathLike, *, with_name: bool = True) -> No
     with open(path, "rb") as handle:
         for block in iter(lambda: handle.read(_CHUNK_BYTES), b""):
             digest.update(block)
+
+
+def portable_path(path: str | os.PathLike[str], root: str | os.PathLike[str]) -> str:
+    """``path`` as a committed report records it: relative to ``root`` (the repository) when inside it,
+    else only its last two parts after ``.../``, so that no folder of the measuring machine is recorded."""
+    resolved, base = Path(path).resolve(), Path(root).resolve()
+    try:
+        return resolved.relative_to(base).as_posix()
+    except ValueError:
+        return ".../" + "/".join(resolved.parts[-2:])

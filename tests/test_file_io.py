@@ -139,3 +139,20 @@ def test_floor_one_readers_keep_their_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"x_lmo-test\.csv:2: byte 37 is not UTF-8") as caught:
         load_bop19_csv(csv)
     assert not isinstance(caught.value, BopFormatError)  # results keeps its plain ValueError
+
+
+def test_portable_path_records_no_folder_of_the_machine(tmp_path: Path) -> None:
+    from hipose_bop.file_io import portable_path
+
+    repo = tmp_path / "repo"
+    (repo / "reports").mkdir(parents=True)
+    assert portable_path(repo / "reports" / "x.json", repo) == "reports/x.json"
+    assert portable_path(tmp_path / "elsewhere" / "datasets" / "demo", repo) == ".../datasets/demo"
+
+
+def test_committed_reports_record_no_absolute_path() -> None:
+    import re
+
+    reports = Path(__file__).resolve().parents[1] / "reports"
+    found = {p.name for p in reports.rglob("*.json") if re.search(r'": "/(work|tmp|home|root)/', p.read_text())}
+    assert not found, f"absolute machine paths in {sorted(found)}"
