@@ -27,7 +27,7 @@ from hipose_bop.solvers.compare import objects_from_dataset
 from hipose_bop.solvers.simulate import SimulationConfig
 from hipose_bop.solvers.variants import expand_variant_names
 from hipose_bop.train.config import load_config
-from hipose_bop.train.dataset import BopFrameSource, split_train_val
+from hipose_bop.train.dataset import validation_image_keys
 from hipose_bop.train.export import export_shipped_checkpoint, update_card_metrics
 
 __all__ = [
@@ -115,9 +115,17 @@ def validation_images(run_dir: Path, obj_ids: list[int], datasets_root: Path,
     and the training split's name."""
     config = load_config(run_dir / "config.yaml")
     ds_config = dataclasses.replace(config.dataset, root=str(datasets_root), name=dataset)
-    _, val = split_train_val(BopFrameSource(ds_config, obj_ids).instances(), ds_config.val_fraction,
-                             config.schedule.seed)
-    return sorted({(r.scene_id, r.im_id) for r in val}), ds_config.split
+    return validation_image_keys(ds_config, obj_ids, config.schedule.seed), ds_config.split
+
+
+def predict_with_oracle_boxes(dataset: BopDataset, split: str, networks: Any, images: list[tuple[int, int]],
+                              out_dir: Path, *, seed: int, device: str) -> list[Any]:
+    """Predictions of ``networks`` on ``images`` of ``split`` from GT-oracle boxes with the seeded 10 %
+    jitter of ``make demo``, each with its GT attached (``study.attach_gt``); written under ``out_dir``."""
+    detections = load_run_detections(dataset, split, "gt", image_set="test_all", gt_jitter_seed=seed)
+    items = predict_split(dataset, split, detections, networks, out_dir, images=images, seed=seed, device=device,
+                          progress=False)
+    return study.attach_gt([p for item in items for p in item.predictions], dataset, split)
 
 
 def measure_network(settings: BenchmarkSettings) -> NetworkMeasurement:
@@ -147,10 +155,8 @@ def measure_network(settings: BenchmarkSettings) -> NetworkMeasurement:
     val_images, train_split = validation_images(s.run_dir, obj_ids, s.datasets_root, s.dataset)
     if s.quick:
         val_images = val_images[:8]
-    val_detections = load_run_detections(dataset, train_split, "gt", image_set="test_all", gt_jitter_seed=s.seed)
-    val_items = predict_split(dataset, train_split, val_detections, networks, s.work_dir / "val",
-                              images=val_images, seed=s.seed, device=s.device, progress=False)
-    val_preds = study.attach_gt([p for item in val_items for p in item.predictions], dataset, train_split)
+    val_preds = predict_with_oracle_boxes(dataset, train_split, networks, val_images, s.work_dir / "val",
+                                          seed=s.seed, device=s.device)
     stats = error_stats.measure_error_statistics(val_preds, sim_objects)
     fitted = error_stats.fit_simulation_config(stats, name="demo_network")
     test_stats = error_stats.measure_error_statistics(test_preds, sim_objects)

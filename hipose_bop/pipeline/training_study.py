@@ -17,11 +17,9 @@ ADD(-S) (HiPose pruning, no ICP) there, with GT-oracle boxes and the seeded 10 %
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import json
-import math
 import re
 import shutil
 from collections.abc import Sequence
@@ -140,7 +138,7 @@ def train_setting(study: StudyConfig, setting: StudySetting) -> Path:
     config = setting_train_config(study, setting)
     run_dir = study.run_dir(setting)
     stamp = run_dir / "study_config.json"
-    wanted = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str, allow_nan=False)
+    wanted = _config_stamp(config)
     if not (stamp.is_file() and stamp.read_text() == wanted):
         if run_dir.exists():
             shutil.rmtree(run_dir)  # checkpoints of another config must not be resumed
@@ -152,14 +150,6 @@ def train_setting(study: StudyConfig, setting: StudySetting) -> Path:
     return run_dir
 
 
-def _read_csv(path: Path) -> list[dict[str, float]]:
-    if not path.is_file():
-        return []
-    with path.open(newline="") as handle:
-        return [{k: float(v) if v not in ("", None) else math.nan for k, v in row.items()}
-                for row in csv.DictReader(handle)]
-
-
 def step_wall_time_s(train_rows: Sequence[dict[str, float]], batch_size: int) -> float:
     """Wall time of the optimisation steps, from ``train.csv``'s throughput: the steps times the
     median time per step of the logged intervals. The median, so that an interval in which the job
@@ -169,14 +159,6 @@ def step_wall_time_s(train_rows: Sequence[dict[str, float]], batch_size: int) ->
         return 0.0
     per_step_s = [batch_size / max(row["samples_per_s"], 1e-9) for row in train_rows]
     return float(train_rows[-1]["step"]) * float(np.median(per_step_s))
-
-
-def _validation_images(config: Any, obj_ids: Sequence[int]) -> list[tuple[int, int]]:
-    from hipose_bop.train.dataset import BopFrameSource, split_train_val
-
-    _, val = split_train_val(BopFrameSource(config.dataset, list(obj_ids)).instances(),
-                             config.dataset.val_fraction, config.schedule.seed)
-    return sorted({(r.scene_id, r.im_id) for r in val})
 
 
 def evaluate_setting(study: StudyConfig, setting: StudySetting, run_dir: Path) -> dict[str, Any]:
@@ -218,27 +200,28 @@ def _evaluate_cached(study: StudyConfig, setting: StudySetting, config: Any, che
 
 def _measure(study: StudyConfig, setting: StudySetting, config: Any, final: Path, run_dir: Path) -> dict[str, Any]:
     from hipose_bop.data import BopDataset
-    from hipose_bop.pipeline.predict import load_networks, predict_split
-    from hipose_bop.pipeline.run import load_run_detections
+    from hipose_bop.pipeline.network_benchmark import predict_with_oracle_boxes
+    from hipose_bop.pipeline.predict import load_networks
     from hipose_bop.solvers import error_stats
     from hipose_bop.solvers import study as solver_study
     from hipose_bop.solvers.compare import objects_from_dataset
+    from hipose_bop.train.dataset import validation_image_keys
+    from hipose_bop.train.export import read_learning_curve
 
     networks = load_networks(final, device=study.device)
     obj_ids = sorted(networks)
     dataset = BopDataset(study.datasets_root, setting.dataset)
-    split = config.dataset.split
-    images = _validation_images(config, obj_ids)
-    detections = load_run_detections(dataset, split, "gt", image_set="test_all", gt_jitter_seed=study.eval_seed)
-    items = predict_split(dataset, split, detections, networks, run_dir / "study_val_predictions", images=images,
-                          seed=study.eval_seed, device=study.device, progress=False)
-    predictions = solver_study.attach_gt([p for item in items for p in item.predictions], dataset, split)
+    images = validation_image_keys(config.dataset, obj_ids, config.schedule.seed)
+    predictions = predict_with_oracle_boxes(dataset, config.dataset.split, networks, images,
+                                            run_dir / "study_val_predictions", seed=study.eval_seed,
+                                            device=study.device)
     solver_objects, sim_objects = objects_from_dataset(dataset, obj_ids)
     stats = error_stats.measure_error_statistics(predictions, sim_objects)
     a2 = solver_study.run_solver_study(predictions, solver_objects, ["A2"], n_boot=study.n_boot,
                                        seed=study.eval_seed, progress=False).add_s["A2"]
     bits = [float(b) for b in stats.bit_accuracy]
-    train_rows = _read_csv(run_dir / "train.csv")
+    curve = read_learning_curve(run_dir)
+    train_rows = curve["train"]
     return {
         "run_id": setting.run_id, "factor": setting.factor, "setting": setting.setting,
         "overrides": list(setting.overrides), "dataset": setting.dataset,
@@ -248,7 +231,7 @@ def _measure(study: StudyConfig, setting: StudySetting, config: Any, final: Path
         "bit_accuracy_validation": bits,
         **{name: sum(bits[a:b]) / (b - a) for name, (a, b) in BIT_GROUPS.items()},
         "a2_add_s_pct": [a2.value, a2.lo, a2.hi],
-        "curve": {"train": train_rows, "val": _read_csv(run_dir / "val.csv")},
+        "curve": curve,
     }
 
 
@@ -272,6 +255,8 @@ def run_study(study: StudyConfig, *, train_missing: bool = True, progress: bool 
     is reported as pending. Returns one row per setting."""
     from tqdm import tqdm
 
+    from hipose_bop.train.export import read_learning_curve
+
     rows: list[dict[str, Any]] = []
     if study.reference_checkpoint is not None:
         rows.append({"status": "done", **evaluate_reference(study, study.reference_checkpoint)})
@@ -282,18 +267,21 @@ def run_study(study: StudyConfig, *, train_missing: bool = True, progress: bool 
         if (run_dir / "model_final.pt").is_file() and _same_config(study, setting, run_dir):
             rows.append({"status": "done", **evaluate_setting(study, setting, run_dir)})
         else:
-            done = _read_csv(run_dir / "train.csv")
+            done = read_learning_curve(run_dir)["train"]
             rows.append({"status": "pending", "run_id": setting.run_id, "factor": setting.factor,
                          "setting": setting.setting, "overrides": list(setting.overrides),
                          "dataset": setting.dataset, "steps": int(done[-1]["step"]) if done else 0})
     return rows
 
 
+def _config_stamp(config: Any) -> str:
+    """What a run folder records of its config, to tell its checkpoints apart from another config's."""
+    return json.dumps(dataclasses.asdict(config), sort_keys=True, default=str, allow_nan=False)
+
+
 def _same_config(study: StudyConfig, setting: StudySetting, run_dir: Path) -> bool:
     stamp = run_dir / "study_config.json"
-    config = setting_train_config(study, setting)
-    wanted = json.dumps(dataclasses.asdict(config), sort_keys=True, default=str, allow_nan=False)
-    return stamp.is_file() and stamp.read_text() == wanted
+    return stamp.is_file() and stamp.read_text() == _config_stamp(setting_train_config(study, setting))
 
 
 def study_table_markdown(rows: Sequence[dict[str, Any]], budget_steps: int) -> str:

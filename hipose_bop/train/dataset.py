@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -38,6 +38,7 @@ __all__ = [
     "FrameSource",
     "BopFrameSource",
     "split_train_val",
+    "validation_image_keys",
     "CropDataset",
     "StepSampler",
     "collate_samples",
@@ -133,6 +134,14 @@ def split_train_val(
     train = [r for r in records if (r.scene_id, r.im_id) not in val_images]
     val = [r for r in records if (r.scene_id, r.im_id) in val_images]
     return train, val
+
+
+def validation_image_keys(dataset_config: Any, obj_ids: Sequence[int], seed: int) -> list[tuple[int, int]]:
+    """The sorted (scene_id, im_id) a training run of ``dataset_config`` and ``seed`` holds out for
+    validation (:func:`split_train_val` over its instances): where its networks are scored unseen."""
+    _, val = split_train_val(BopFrameSource(dataset_config, list(obj_ids)).instances(),
+                             dataset_config.val_fraction, seed)
+    return sorted({(r.scene_id, r.im_id) for r in val})
 
 
 class CropDataset(Dataset):
